@@ -1,0 +1,44 @@
+# Settings for strata's OWN targets (tests, examples, benchmarks).  Nothing here
+# is installed or exported: consumers of strata::strata choose their own flags.
+include_guard(GLOBAL)
+include(CheckCXXCompilerFlag)
+
+# Warnings.
+if(NOT TARGET strata_warnings)
+  add_library(strata_warnings INTERFACE)
+  if(MSVC)
+    target_compile_options(strata_warnings INTERFACE /W4)
+  else()
+    target_compile_options(strata_warnings INTERFACE -Wall -Wextra -Wpedantic)
+  endif()
+endif()
+
+# Everything else a project target gets: warnings, -march=native unless
+# STRATA_PORTABLE, sanitizers from STRATA_SANITIZE.
+if(NOT TARGET strata_dev)
+  add_library(strata_dev INTERFACE)
+  target_link_libraries(strata_dev INTERFACE strata_warnings)
+
+  if(NOT STRATA_PORTABLE)
+    check_cxx_compiler_flag(-march=native STRATA_HAVE_MARCH_NATIVE)
+    if(STRATA_HAVE_MARCH_NATIVE)
+      target_compile_options(strata_dev INTERFACE -march=native)
+    endif()
+  endif()
+
+  if(STRATA_SANITIZE)
+    set(_strata_san_flags -fsanitize=${STRATA_SANITIZE} -fno-omit-frame-pointer)
+    if(STRATA_SANITIZE MATCHES "undefined")
+      list(APPEND _strata_san_flags -fno-sanitize-recover=undefined)
+    endif()
+    target_compile_options(strata_dev INTERFACE ${_strata_san_flags})
+    target_link_options(strata_dev INTERFACE ${_strata_san_flags})
+    message(STATUS "strata: sanitizers for own targets: ${_strata_san_flags}")
+    unset(_strata_san_flags)
+  endif()
+endif()
+
+# strata_target_options(<target>): link strata::strata and the project settings.
+function(strata_target_options target)
+  target_link_libraries(${target} PRIVATE strata::strata strata_dev)
+endfunction()

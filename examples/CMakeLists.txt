@@ -1,0 +1,25 @@
+# Strata examples.
+
+# strata_add_example(<name> SOURCES <file>...): an executable in this build
+# directory (build/<preset>/examples/<name>) linked to strata::strata.
+function(strata_add_example name)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "SOURCES;LIBRARIES")
+  add_executable(${name} ${arg_SOURCES})
+  strata_target_options(${name})
+  if(arg_LIBRARIES)
+    target_link_libraries(${name} PRIVATE ${arg_LIBRARIES})
+  endif()
+  set_target_properties(${name} PROPERTIES
+    RUNTIME_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/examples")
+endfunction()
+
+strata_add_example(quickstart SOURCES quickstart/main.cpp)
+
+# Every other example folder with its own CMakeLists.txt (the GeoLAM programs).
+file(GLOB _strata_example_dirs LIST_DIRECTORIES true RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}"
+     CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*")
+foreach(_dir IN LISTS _strata_example_dirs)
+  if(NOT _dir STREQUAL "quickstart" AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt")
+    add_subdirectory(${_dir})
+  endif()
+endforeach()

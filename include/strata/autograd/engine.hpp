@@ -1,0 +1,126 @@
+#pragma once
+// The backward pass: a topological walk of the graph from the root, latest op
+// first, summing the gradients that reach each node before running it.
+#include <optional>
+#include <queue>
+#include <unordered_map>
+#include <unordered_set>
+#include <vector>
+
+#include "../core/iterate.hpp"
+#include "node.hpp"
+
+namespace strata::autograd {
+
+namespace detail {
+template <class T>
+bool has_nonfinite(const Tensor<T>& t) {
+  bool bad = false;
+  strata::detail::for_each_run<1>(t.shape(), {t.strides()}, 0, t.numel(), [&](auto off, auto inner, int64_t len) {
+    const T* p = t.data() + off[0];
+    for (int64_t i = 0; i < len; ++i) bad |= !std::isfinite(p[i * inner[0]]);
+  });
+  return bad;
+}
+
+// Gradients reaching a tensor through several paths are summed.
+template <class T>
+Tensor<T> accumulate(const Tensor<T>& a, const Tensor<T>& b) {
+  if (!a.defined()) return b;
+  return a + b;
+}
+}  // namespace detail
+
+template <class T>
+Grads<T> AccumulateGrad<T>::apply(const Tensor<T>& g) {
+  Tensor<T> leaf(leaf_);
+  check<ShapeError>(g.shape() == leaf.shape(), "backward: gradient of shape ", g.shape(),
+                    " reached a leaf of shape ", leaf.shape());
+  Tensor<T> old = leaf.grad();
+  // The stored gradient never aliases a tensor of the graph: copy on first arrival.
+  if (!old.defined()) leaf.set_grad(is_grad_enabled() ? g.clone() : g.detach().clone());
+  else if (is_grad_enabled()) leaf.set_grad(old + g);
+  else leaf.set_grad((old + g).detach());
+  return {};
+}
+
+template <class T>
+void run_backward(const Tensor<T>& root, const Tensor<T>& seed, BackwardOptions opt) {
+  check(root.requires_grad(), "backward: the tensor does not require grad and has no grad_fn "
+                              "(did you forget requires_grad_(), or compute it under NoGradGuard?)");
+  check<ShapeError>(seed.shape() == root.shape(), "backward: seed gradient has shape ", seed.shape(),
+                    " but the tensor has shape ", root.shape());
+  std::shared_ptr<Node<T>> start = strata::autograd::detail::edge_of(root);
+  // Count, for every node, the edges that will deliver a gradient to it.
+  std::unordered_map<Node<T>*, int> deps;
+  std::vector<Node<T>*> stack{start.get()};
+  std::unordered_set<Node<T>*> seen{start.get()};
+  while (!stack.empty()) {
+    Node<T>* n = stack.back();
+    stack.pop_back();
+    for (auto& e : n->next) {
+      if (!e) continue;
+      ++deps[e.get()];
+      if (seen.insert(e.get()).second) stack.push_back(e.get());
+    }
+  }
+  GradModeGuard mode(opt.create_graph);
+  auto later_first = [](Node<T>* a, Node<T>* b) { return a->sequence_nr < b->sequence_nr; };
+  std::priority_queue<Node<T>*, std::vector<Node<T>*>, decltype(later_first)> ready(later_first);
+  std::unordered_map<Node<T>*, Tensor<T>> pending;
+  pending[start.get()] = seed;
+  ready.push(start.get());
+  std::vector<Node<T>*> ran;
+  while (!ready.empty()) {
+    Node<T>* n = ready.top();
+    ready.pop();
+    Tensor<T> g = std::move(pending[n]);
+    pending.erase(n);
+    Grads<T> grads;
+    if (g.defined()) {  // a node no gradient reached only passes its turn on to its inputs
+      if (opt.create_graph && !n->supports_double_backward())
+        throw Error("backward: " + n->name() +
+                    " has no double-backward rule, so create_graph=true cannot differentiate through it");
+      std::optional<profiler::Scope> scope;
+      if (profiler::enabled()) scope.emplace(n->name() + " backward", profiler::Phase::backward);
+      grads = n->apply(g);
+    }
+    ran.push_back(n);
+    for (std::size_t i = 0; i < n->next.size(); ++i) {
+      Node<T>* e = n->next[i].get();
+      if (!e) continue;
+      if (i < grads.size() && grads[i].defined()) {
+        if (is_anomaly_enabled() && detail::has_nonfinite(grads[i]))
+          throw Error("anomaly: the backward of " + n->name() + " produced a NaN or Inf (gradient of input " +
+                      std::to_string(i) + ")");
+        pending[e] = detail::accumulate(pending[e], grads[i]);
+      }
+      if (--deps[e] == 0) ready.push(e);
+    }
+  }
+  // The graph of a create_graph backward points into this graph, so it stays (as in PyTorch).
+  if (!opt.retain_graph && !opt.create_graph)
+    for (Node<T>* n : ran) n->release();
+}
+
+}  // namespace strata::autograd
+
+namespace strata {
+
+template <class T>
+void Tensor<T>::backward(autograd::BackwardOptions opt) const {
+  static_assert(is_differentiable_v<T>, "backward: autograd needs a float or double tensor");
+  check<ShapeError>(numel() == 1, "backward: implicit seed needs a one-element tensor, got shape ", shape(),
+                    "; pass a seed gradient");
+  Tensor<T> seed(shape());
+  seed.data()[0] = T(1);
+  autograd::run_backward(*this, seed, opt);
+}
+
+template <class T>
+void Tensor<T>::backward(const Tensor<T>& seed, autograd::BackwardOptions opt) const {
+  static_assert(is_differentiable_v<T>, "backward: autograd needs a float or double tensor");
+  autograd::run_backward(*this, seed, opt);
+}
+
+}  // namespace strata

@@ -1,0 +1,47 @@
+#pragma once
+// Errors: every bad input becomes an exception whose message names the op and
+// what came, e.g. "matmul: inner dimensions differ: a is [2,3], b is [4,5]".
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+namespace strata {
+
+class Error : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+class ShapeError : public Error {
+ public:
+  using Error::Error;
+};
+class DtypeError : public Error {
+ public:
+  using Error::Error;
+};
+class IoError : public Error {
+ public:
+  using Error::Error;
+};
+class ValueError : public Error {
+ public:
+  using Error::Error;
+};
+
+namespace detail {
+template <class... Args>
+std::string cat(Args&&... args) {
+  std::ostringstream os;
+  (os << ... << std::forward<Args>(args));
+  return os.str();
+}
+}  // namespace detail
+
+// check<ShapeError>(cond, "op: ", ...) throws E with the concatenated message.
+template <class E = Error, class... Args>
+inline void check(bool cond, Args&&... args) {
+  if (!cond) throw E(detail::cat(std::forward<Args>(args)...));
+}
+
+}  // namespace strata

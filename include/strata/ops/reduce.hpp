@@ -1,0 +1,315 @@
+#pragma once
+// Reductions over any set of axes: sum, mean, var, max, min, logsumexp, and
+// (no gradient) argmax and median. Summation order is fixed by the shape
+// alone (chunks of kReduceChunk elements, combined in order), so results are
+// bitwise the same for any thread count.
+#include <algorithm>
+#include <cmath>
+#include <initializer_list>
+#include <limits>
+#include <vector>
+
+#include "../autograd/node.hpp"
+#include "../core/tensor.hpp"
+#include "kernels.hpp"
+
+namespace strata {
+
+// Axes to reduce: one axis, a list, or all (the default).
+class Axes {
+ public:
+  Axes() : all_(true) {}
+  Axes(int64_t axis) : v_{axis} {}  // NOLINT: implicit, so sum(x, 1) reads naturally
+  Axes(int axis) : v_{axis} {}      // NOLINT
+  Axes(std::initializer_list<int64_t> axes) : v_(axes) {}
+  Axes(std::vector<int64_t> axes) : v_(std::move(axes)) {}  // NOLINT
+  static Axes all() { return Axes(); }
+  // A mask over the dimensions of a tensor with `ndim` dimensions.
+  std::vector<bool> mask(int ndim, const char* op) const {
+    std::vector<bool> m(static_cast<std::size_t>(ndim), all_);
+    for (int64_t a : v_) {
+      int d = wrap_axis(a, ndim, op);
+      if (ndim == 0) continue;
+      check<ShapeError>(!m[static_cast<std::size_t>(d)], op, ": axis ", a, " is listed twice");
+      m[static_cast<std::size_t>(d)] = true;
+    }
+    return m;
+  }
+
+ private:
+  std::vector<int64_t> v_;
+  bool all_ = false;
+};
+
+namespace detail {
+
+inline constexpr int64_t kReduceChunk = 8192;
+
+struct ReducePlan {
+  Shape kept_shape;     // output shape with keepdim
+  Shape out_shape;      // output shape as returned
+  Shape perm_shape;     // kept dims first, reduced dims last
+  Strides perm_strides;
+  int64_t outer = 1, inner = 1;
+};
+
+template <class T>
+ReducePlan plan_reduce(const Tensor<T>& x, const std::vector<bool>& mask, bool keepdim) {
+  ReducePlan p;
+  Shape red_shape, red_strides;
+  for (int d = 0; d < x.ndim(); ++d) {
+    bool r = mask[static_cast<std::size_t>(d)];
+    p.kept_shape.push_back(r ? 1 : x.shape()[d]);
+    if (!r || keepdim) p.out_shape.push_back(r ? 1 : x.shape()[d]);
+    if (r) {
+      red_shape.push_back(x.shape()[d]);
+      red_strides.push_back(x.strides()[d]);
+      p.inner *= x.shape()[d];
+    } else {
+      p.perm_shape.push_back(x.shape()[d]);
+      p.perm_strides.push_back(x.strides()[d]);
+      p.outer *= x.shape()[d];
+    }
+  }
+  for (int i = 0; i < red_shape.ndim(); ++i) {
+    p.perm_shape.push_back(red_shape[i]);
+    p.perm_strides.push_back(red_strides[i]);
+  }
+  return p;
+}
+
+// Reduces x over the masked axes. R: reducer with Acc, init(), step(acc, v),
+// merge(acc, acc), finish(acc, count) -> T.
+template <class T, class R>
+Tensor<T> reduce(const Tensor<T>& x, const std::vector<bool>& mask, bool keepdim, R r) {
+  ReducePlan p = plan_reduce(x, mask, keepdim);
+  Tensor<T> out(p.out_shape);
+  T* o = out.data();
+  const T* src = x.data();
+  int64_t chunks = std::max<int64_t>(1, (p.inner + kReduceChunk - 1) / kReduceChunk);
+  using Acc = decltype(r.init());
+  std::vector<Acc> partial(static_cast<std::size_t>(p.outer * chunks), r.init());
+  int64_t tasks = p.outer * chunks;
+  int64_t grain = std::max<int64_t>(1, kParallelThreshold / std::max<int64_t>(1, std::min(p.inner, kReduceChunk)));
+  parallel_for(tasks, grain, [&](int64_t lo, int64_t hi) {
+    for (int64_t t = lo; t < hi; ++t) {
+      int64_t oi = t / chunks, c = t % chunks;
+      int64_t b = oi * p.inner + c * kReduceChunk, e = oi * p.inner + std::min(p.inner, (c + 1) * kReduceChunk);
+      Acc acc = r.init();
+      for_each_run<1>(p.perm_shape, {p.perm_strides}, b, e, [&](auto off, auto inner, int64_t len) {
+        const T* q = src + off[0];
+        for (int64_t i = 0; i < len; ++i) acc = r.step(acc, q[i * inner[0]]);
+      });
+      partial[static_cast<std::size_t>(t)] = acc;
+    }
+  });
+  for (int64_t oi = 0; oi < p.outer; ++oi) {
+    Acc acc = partial[static_cast<std::size_t>(oi * chunks)];
+    for (int64_t c = 1; c < chunks; ++c) acc = r.merge(acc, partial[static_cast<std::size_t>(oi * chunks + c)]);
+    o[oi] = r.finish(acc, p.inner);
+  }
+  return out;
+}
+
+template <class T>
+struct SumReducer {
+  using Acc = std::conditional_t<std::is_floating_point_v<T>, double, int64_t>;
+  Acc init() const { return 0; }
+  Acc step(Acc a, T v) const { return a + static_cast<Acc>(v); }
+  Acc merge(Acc a, Acc b) const { return a + b; }
+  T finish(Acc a, int64_t) const { return static_cast<T>(a); }
+};
+
+template <class T, bool Max>
+struct ExtremeReducer {
+  T init() const {
+    if constexpr (std::numeric_limits<T>::has_infinity)
+      return Max ? -std::numeric_limits<T>::infinity() : std::numeric_limits<T>::infinity();
+    else return Max ? std::numeric_limits<T>::lowest() : std::numeric_limits<T>::max();
+  }
+  // NaN propagates, as in PyTorch.
+  T step(T a, T v) const {
+    if (v != v) return v;
+    return Max ? (v > a ? v : a) : (v < a ? v : a);
+  }
+  T merge(T a, T b) const { return step(a, b); }
+  T finish(T a, int64_t) const { return a; }
+};
+
+// Shape of a keepdim reduction: the reduced axes set to 1.
+template <class T>
+Tensor<T> unreduce(const Tensor<T>& g, const Shape& kept_shape, const Shape& in_shape) {
+  return g.reshape(kept_shape.vec()).expand(in_shape);
+}
+
+}  // namespace detail
+
+// x: any -> x reduced over axes (kept as size 1 with keepdim)
+template <class T>
+Tensor<T> sum(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
+  profiler::Scope scope("sum");
+  auto mask = axes.mask(x.ndim(), "sum");
+  Tensor<T> out = detail::reduce(x, mask, keepdim, detail::SumReducer<T>{});
+  Shape kept = detail::plan_reduce(x, mask, true).kept_shape;
+  return autograd::record<T>("sum", out, {x}, [kept, in = x.shape()](const Tensor<T>& g, autograd::Needs) {
+    return autograd::Grads<T>{detail::unreduce(g, kept, in)};
+  });
+}
+
+template <class T>
+Tensor<T> mean(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
+  profiler::Scope scope("mean");
+  auto mask = axes.mask(x.ndim(), "mean");
+  int64_t n = 1;
+  for (int d = 0; d < x.ndim(); ++d)
+    if (mask[static_cast<std::size_t>(d)]) n *= x.shape()[d];
+  check<ValueError>(n > 0, "mean: cannot average over an empty set of elements (shape ", x.shape(), ")");
+  return mul(sum(x, axes, keepdim), detail::scalar_tensor(static_cast<T>(1.0 / static_cast<double>(n))));
+}
+
+// Variance with Bessel's correction by default (correction = 1), as in PyTorch.
+template <class T>
+Tensor<T> var(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false, int64_t correction = 1) {
+  profiler::Scope scope("var");
+  auto mask = axes.mask(x.ndim(), "var");
+  int64_t n = 1;
+  for (int d = 0; d < x.ndim(); ++d)
+    if (mask[static_cast<std::size_t>(d)]) n *= x.shape()[d];
+  check<ValueError>(n - correction > 0, "var: ", n, " elements are too few for correction ", correction);
+  Tensor<T> c = sub(x, mean(x, axes, true));
+  return mul(sum(mul(c, c), axes, keepdim), detail::scalar_tensor(static_cast<T>(1.0 / static_cast<double>(n - correction))));
+}
+
+namespace detail {
+template <class T, bool Max>
+Tensor<T> extreme(const Tensor<T>& x, const Axes& axes, bool keepdim, const char* name) {
+  profiler::Scope scope(name);
+  check<ShapeError>(x.numel() > 0, name, ": cannot reduce an empty tensor of shape ", x.shape());
+  auto mask = axes.mask(x.ndim(), name);
+  Tensor<T> out = reduce(x, mask, keepdim, ExtremeReducer<T, Max>{});
+  Shape kept = plan_reduce(x, mask, true).kept_shape;
+  // The gradient goes to the extreme elements, split evenly between ties.
+  return autograd::record<T>(name, out, {x},
+                             [sx = autograd::SavedTensor<T>(x), out = out.detach(), kept, mask, name](
+                                 const Tensor<T>& g, autograd::Needs) {
+                               const Tensor<T>& x = sx.get(name);
+                               Tensor<T> hit = eq(x, unreduce(out, kept, x.shape())).template to<T>();
+                               Tensor<T> count = reduce(hit, mask, true, SumReducer<T>{});
+                               return autograd::Grads<T>{mul(unreduce(g, kept, x.shape()), div(hit, count))};
+                             });
+}
+}  // namespace detail
+
+template <class T>
+Tensor<T> max(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
+  return detail::extreme<T, true>(x, axes, keepdim, "max");
+}
+template <class T>
+Tensor<T> min(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
+  return detail::extreme<T, false>(x, axes, keepdim, "min");
+}
+
+// log(sum(exp(x))) over axes, stable: the max is subtracted first. The max is
+// a constant of the identity lse(x) = m + log(sum(exp(x - m))), so it is
+// detached and the gradient stays exact.
+template <class T>
+Tensor<T> logsumexp(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
+  profiler::Scope scope("logsumexp");
+  Tensor<T> m;
+  {
+    NoGradGuard ng;
+    m = max(x, axes, true);
+    m = where(isfinite(m), m, detail::scalar_tensor(T(0)));
+  }
+  Tensor<T> r = add(log(sum(exp(sub(x, m)), axes, true)), m);
+  if (keepdim) return r;
+  auto mask = axes.mask(x.ndim(), "logsumexp");
+  std::vector<int64_t> s;
+  for (int d = 0; d < x.ndim(); ++d)
+    if (!mask[static_cast<std::size_t>(d)]) s.push_back(x.shape()[d]);
+  return r.reshape(s);
+}
+
+template <class T>
+Tensor<bool> isfinite(const Tensor<T>& x) {
+  return detail::map<bool>(x, [](T v) { return static_cast<bool>(std::isfinite(static_cast<double>(v))); });
+}
+
+namespace detail {
+// Rows of x along `axis` (the axis moved last, contiguous) and the shape of a
+// result with one value per row.
+template <class T>
+std::pair<Tensor<T>, Shape> rows_along(const Tensor<T>& x, int axis, bool keepdim) {
+  NoGradGuard ng;
+  std::vector<int64_t> perm;
+  Shape out_shape;
+  for (int d = 0; d < x.ndim(); ++d) {
+    if (d != axis) perm.push_back(d);
+    if (d != axis || keepdim) out_shape.push_back(d == axis ? 1 : x.shape()[d]);
+  }
+  perm.push_back(axis);
+  return {x.permute(perm).contiguous(), out_shape};
+}
+}  // namespace detail
+
+// Index of the largest value along axis (the first one on ties); no gradient.
+template <class T>
+Tensor<int64_t> argmax(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
+  int a = wrap_axis(axis, x.ndim(), "argmax");
+  check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, "argmax: cannot reduce an empty axis of shape ", x.shape());
+  auto [rows, shape] = detail::rows_along(x, a, keepdim);
+  int64_t n = x.shape()[a];
+  Tensor<int64_t> out(shape);
+  parallel_for(out.numel(), std::max<int64_t>(1, kParallelThreshold / n), [&](int64_t lo, int64_t hi) {
+    for (int64_t r = lo; r < hi; ++r) {
+      const T* q = rows.data() + r * n;
+      int64_t best = 0;
+      for (int64_t j = 1; j < n; ++j)
+        if (q[j] > q[best] || (q[j] != q[j] && q[best] == q[best])) best = j;
+      out.data()[r] = best;
+    }
+  });
+  return out;
+}
+
+// Median along axis; for an even count the lower of the two middle values,
+// as PyTorch does. No gradient.
+template <class T>
+Tensor<T> median(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
+  int a = wrap_axis(axis, x.ndim(), "median");
+  check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, "median: cannot reduce an empty axis of shape ", x.shape());
+  auto [rows, shape] = detail::rows_along(x, a, keepdim);
+  int64_t n = x.shape()[a];
+  Tensor<T> out(shape);
+  parallel_for(out.numel(), std::max<int64_t>(1, kParallelThreshold / n), [&](int64_t lo, int64_t hi) {
+    std::vector<T> buf(static_cast<std::size_t>(n));
+    for (int64_t r = lo; r < hi; ++r) {
+      std::copy(rows.data() + r * n, rows.data() + (r + 1) * n, buf.begin());
+      auto mid = buf.begin() + (n - 1) / 2;
+      std::nth_element(buf.begin(), mid, buf.end());
+      out.data()[r] = *mid;
+    }
+  });
+  return out;
+}
+
+// x reduced (summed) to `shape`, which x's shape broadcasts from: the
+// gradient of a broadcast.
+template <class T>
+Tensor<T> sum_to(const Tensor<T>& x, const Shape& shape) {
+  if (x.shape() == shape) return x;
+  int lead = x.ndim() - shape.ndim();
+  check<ShapeError>(lead >= 0, "sum_to: cannot reduce ", x.shape(), " to the larger shape ", shape);
+  std::vector<int64_t> axes;
+  for (int d = 0; d < x.ndim(); ++d) {
+    if (d < lead) axes.push_back(d);
+    else if (shape[d - lead] == 1 && x.shape()[d] != 1) axes.push_back(d);
+    else
+      check<ShapeError>(shape[d - lead] == x.shape()[d], "sum_to: shape ", x.shape(), " does not broadcast from ",
+                        shape);
+  }
+  if (axes.empty()) return x.reshape(shape.vec());
+  return sum(x, axes, true).reshape(shape.vec());
+}
+
+}  // namespace strata

@@ -1,0 +1,18 @@
+#pragma once
+// The umbrella header: the whole public API of Strata's core.
+#include "core/allocator.hpp"
+#include "core/dtype.hpp"
+#include "core/error.hpp"
+#include "core/factories.hpp"
+#include "core/generator.hpp"
+#include "core/parallel.hpp"
+#include "core/print.hpp"
+#include "core/profiler.hpp"
+#include "core/shape.hpp"
+#include "core/tensor.hpp"
+#include "autograd/engine.hpp"
+#include "autograd/grad_mode.hpp"
+#include "ops/activation.hpp"
+#include "ops/elementwise.hpp"
+#include "ops/reduce.hpp"
+#include "autograd/gradcheck.hpp"

@@ -1,0 +1,119 @@
+# Strata tests: GoogleTest executables, each test case its own ctest test.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# strata_add_test(<name> [LABELS <label>...] SOURCES <file>...)
+#
+# Sources are relative to this directory.  Missing sources are left out with a
+# message; if none remain the target is skipped, so configure never fails on a
+# test file that has not been written yet.
+function(strata_add_test name)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "LABELS;SOURCES")
+  if(NOT arg_SOURCES)
+    message(FATAL_ERROR "strata_add_test(${name}): no SOURCES given")
+  endif()
+  if(NOT arg_LABELS)
+    set(arg_LABELS unit)
+  endif()
+  set(_present "")
+  set(_missing "")
+  foreach(_src IN LISTS arg_SOURCES)
+    if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_src}")
+      list(APPEND _present "${_src}")
+    else()
+      list(APPEND _missing "${_src}")
+    endif()
+  endforeach()
+  if(_missing)
+    list(JOIN _missing ", " _missing_text)
+    if(_present)
+      message(STATUS "strata: ${name}: building without missing ${_missing_text}")
+    else()
+      message(STATUS "strata: ${name}: skipped, sources missing: ${_missing_text}")
+      return()
+    endif()
+  endif()
+
+  add_executable(${name} ${_present})
+  strata_target_options(${name})
+  target_link_libraries(${name} PRIVATE GTest::gtest_main)
+  gtest_discover_tests(${name}
+    TEST_LIST ${name}_TESTS
+    DISCOVERY_TIMEOUT 60)
+  # Labels: gtest_discover_tests(PROPERTIES LABELS "a;b") loses every label but
+  # the first (CMake 3.25 re-splits the list), so set them from a file that
+  # ctest reads after the discovered tests are defined.
+  set(_labels_file "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
+  file(WRITE "${_labels_file}"
+    "if(${name}_TESTS)\n"
+    "  set_tests_properties(\${${name}_TESTS} PROPERTIES LABELS \"${arg_LABELS}\")\n"
+    "endif()\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${_labels_file}")
+  set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES ${_present})
+endfunction()
+
+# name | labels (comma separated) | sources (comma separated)
+set(STRATA_TESTS
+  "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp"
+  "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
+  "test_ops|unit|unit/test_ops.cpp"
+  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp"
+  "test_gradcheck_self|gradcheck|unit/test_gradcheck_self.cpp"
+  "test_threads|unit|unit/test_threads.cpp"
+  "test_profiler|unit|unit/test_profiler.cpp"
+)
+
+# Re-run configure when test files appear or vanish, so a source written after
+# the first configure is picked up by the next build.
+file(GLOB _strata_unit_sources CONFIGURE_DEPENDS
+     RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp")
+
+foreach(_entry IN LISTS STRATA_TESTS)
+  string(REPLACE "|" ";" _fields "${_entry}")
+  list(GET _fields 0 _name)
+  list(GET _fields 1 _labels)
+  list(GET _fields 2 _sources)
+  string(REPLACE "," ";" _labels "${_labels}")
+  string(REPLACE "," ";" _sources "${_sources}")
+  strata_add_test(${_name} LABELS ${_labels} SOURCES ${_sources})
+endforeach()
+
+get_property(_strata_used GLOBAL PROPERTY STRATA_TEST_SOURCES)
+foreach(_src IN LISTS _strata_unit_sources)
+  if(NOT _src IN_LIST _strata_used)
+    message(WARNING "strata: ${_src} is not part of any test executable; "
+                    "add it to STRATA_TESTS in tests/CMakeLists.txt")
+  endif()
+endforeach()
+
+# ---------------------------------------------------------------- integration
+# An outside project uses strata (a) through add_subdirectory and (b) through an
+# installed package found with find_package.  Each builds and runs the consumer.
+set(_strata_consumer_args
+  -DSTRATA_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+  -DSTRATA_BUILD_DIR=${PROJECT_BINARY_DIR}
+  -DCONSUMER_SOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+  "-DGENERATOR=${CMAKE_GENERATOR}"
+  "-DMAKE_PROGRAM=${CMAKE_MAKE_PROGRAM}"
+  "-DCXX_COMPILER=${CMAKE_CXX_COMPILER}"
+  "-DCXX_LAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER}"
+  "-DPREFIX_PATH=${CMAKE_PREFIX_PATH}")
+
+add_test(NAME consumer_subdir
+  COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
+          -DMODE=subdir -DBUILD_TYPE=$<CONFIG>
+          -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdir
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+set(_strata_integration_tests consumer_subdir)
+
+if(STRATA_INSTALL)
+  add_test(NAME consumer_package
+    COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
+            -DMODE=package -DBUILD_TYPE=$<CONFIG>
+            -DINSTALL_PREFIX=${PROJECT_BINARY_DIR}/consumer-install
+            -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-package
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+  list(APPEND _strata_integration_tests consumer_package)
+endif()
+set_tests_properties(${_strata_integration_tests} PROPERTIES
+  LABELS integration TIMEOUT 900)
