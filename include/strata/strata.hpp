@@ -16,3 +16,4 @@
 #include "ops/elementwise.hpp"
 #include "ops/reduce.hpp"
 #include "autograd/gradcheck.hpp"
+#include "autograd/function.hpp"

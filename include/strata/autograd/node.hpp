@@ -121,13 +121,14 @@ std::shared_ptr<Node<T>> edge_of(const Tensor<T>& t) {
 }
 }  // namespace detail
 
-// Records `out` as the result of op `name` applied to `inputs`.
-// backward(grad_out, needs) returns one gradient per input (undefined where
-// needs[i] is false). Does nothing when grad mode is off, no input requires a
-// gradient, or T is not differentiable.
-template <class T, class F>
-Tensor<T> record(const char* name, Tensor<T> out, std::initializer_list<Tensor<T>> inputs, F backward,
-                 bool double_differentiable = true) {
+// Records `out` as the result of op `name` applied to `inputs` (any range of
+// Tensor<T>). backward(grad_out, needs) returns one gradient per input
+// (undefined where needs[i] is false). Does nothing when grad mode is off, no
+// input requires a gradient, or T is not differentiable. `out` must be a
+// tensor the op just created.
+template <class T, class Inputs, class F>
+Tensor<T> record_inputs(const char* name, Tensor<T> out, const Inputs& inputs, F backward,
+                        bool double_differentiable = true) {
   if constexpr (is_differentiable_v<T>) {
     if (is_anomaly_enabled() && detail::has_nonfinite(out))
       throw Error(std::string("anomaly: the forward of ") + name + " produced a NaN or Inf");
@@ -139,13 +140,20 @@ Tensor<T> record(const char* name, Tensor<T> out, std::initializer_list<Tensor<T
       ++i;
     }
     if (!bits) return out;
+    check(i <= 32, name, ": an op records at most 32 inputs");
     auto node = std::make_shared<FunctionNode<T, F>>(name, std::move(backward), Needs(bits), double_differentiable);
-    node->next.reserve(inputs.size());
+    node->next.reserve(i);
     for (const auto& t : inputs) node->next.push_back(detail::edge_of(t));
     out.impl().requires_grad = true;
     out.impl().grad_fn = std::move(node);
   }
   return out;
+}
+
+template <class T, class F>
+Tensor<T> record(const char* name, Tensor<T> out, std::initializer_list<Tensor<T>> inputs, F backward,
+                 bool double_differentiable = true) {
+  return record_inputs(name, std::move(out), inputs, std::move(backward), double_differentiable);
 }
 
 }  // namespace strata::autograd
