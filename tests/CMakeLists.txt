@@ -56,8 +56,8 @@ endfunction()
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp"
   "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
-  "test_ops|unit|unit/test_ops.cpp"
-  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp"
+  "test_ops|unit|unit/test_ops.cpp,unit/test_nn_ops.cpp"
+  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp"
   "test_gradcheck_self|gradcheck|unit/test_gradcheck_self.cpp"
   "test_threads|unit|unit/test_threads.cpp"
   "test_profiler|unit|unit/test_profiler.cpp"

@@ -41,7 +41,10 @@ struct ThreadState {
   ThreadState() : n(physical_cores()) { apply(); }
   void apply() const {
     omp_set_num_threads(n);
-    Eigen::setNbThreads(n);
+    // Eigen's own GEMM threading changes its k-blocking with the thread count,
+    // which changes rounding; Strata splits GEMM over M/N blocks itself and
+    // runs Eigen single-threaded inside each block.
+    Eigen::setNbThreads(1);
     if (openblas_set_num_threads) openblas_set_num_threads(n);
   }
 };
