@@ -109,7 +109,7 @@ class CachingAllocator {
     if (kBypassCache) return bytes;
     if (bytes <= 4096) return (bytes + 63) & ~std::size_t{63};
     std::size_t p = 1;
-    while (p < bytes) p <<= 1;
+    while (p * 2 <= bytes) p <<= 1;  // largest power of two <= bytes
     std::size_t step = p / 8;
     return (bytes + step - 1) / step * step;
   }

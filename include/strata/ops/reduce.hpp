@@ -257,7 +257,9 @@ template <class T>
 Tensor<int64_t> argmax(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
   int a = wrap_axis(axis, x.ndim(), "argmax");
   check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, "argmax: cannot reduce an empty axis of shape ", x.shape());
-  auto [rows, shape] = detail::rows_along(x, a, keepdim);
+  auto rows_shape = detail::rows_along(x, a, keepdim);  // no structured binding: clang 14 cannot capture one
+  const Tensor<T>& rows = rows_shape.first;
+  const Shape& shape = rows_shape.second;
   int64_t n = x.shape()[a];
   Tensor<int64_t> out(shape);
   parallel_for(out.numel(), std::max<int64_t>(1, kParallelThreshold / n), [&](int64_t lo, int64_t hi) {
@@ -278,7 +280,9 @@ template <class T>
 Tensor<T> median(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
   int a = wrap_axis(axis, x.ndim(), "median");
   check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, "median: cannot reduce an empty axis of shape ", x.shape());
-  auto [rows, shape] = detail::rows_along(x, a, keepdim);
+  auto rows_shape = detail::rows_along(x, a, keepdim);  // no structured binding: clang 14 cannot capture one
+  const Tensor<T>& rows = rows_shape.first;
+  const Shape& shape = rows_shape.second;
   int64_t n = x.shape()[a];
   Tensor<T> out(shape);
   parallel_for(out.numel(), std::max<int64_t>(1, kParallelThreshold / n), [&](int64_t lo, int64_t hi) {
