@@ -40,13 +40,16 @@ function(strata_add_test name)
   gtest_discover_tests(${name}
     TEST_LIST ${name}_TESTS
     DISCOVERY_TIMEOUT 60)
+  # ctest -j runs several test processes on few cores: OpenMP threads that
+  # spin while waiting would steal the cores their peers need, so they sleep.
   # Labels: gtest_discover_tests(PROPERTIES LABELS "a;b") loses every label but
   # the first (CMake 3.25 re-splits the list), so set them from a file that
   # ctest reads after the discovered tests are defined.
   set(_labels_file "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
   file(WRITE "${_labels_file}"
     "if(${name}_TESTS)\n"
-    "  set_tests_properties(\${${name}_TESTS} PROPERTIES LABELS \"${arg_LABELS}\")\n"
+    "  set_tests_properties(\${${name}_TESTS} PROPERTIES LABELS \"${arg_LABELS}\"\n"
+    "    ENVIRONMENT OMP_WAIT_POLICY=PASSIVE)\n"
     "endif()\n")
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${_labels_file}")
   set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES ${_present})
@@ -117,3 +120,14 @@ if(STRATA_INSTALL)
 endif()
 set_tests_properties(${_strata_integration_tests} PROPERTIES
   LABELS integration TIMEOUT 900)
+
+# ---------------------------------------------------------------- compile-time errors
+# Autograd on a non-floating tensor must be rejected by the compiler, with our
+# message (not some unrelated error).
+get_target_property(_strata_eigen_inc Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+add_test(NAME compile_fail_int_requires_grad
+  COMMAND ${CMAKE_CXX_COMPILER} -std=c++20 -fsyntax-only -fopenmp
+          -I${PROJECT_SOURCE_DIR}/include -I${_strata_eigen_inc}
+          ${CMAKE_CURRENT_SOURCE_DIR}/compile_fail/int_requires_grad.cpp)
+set_tests_properties(compile_fail_int_requires_grad PROPERTIES
+  LABELS unit PASS_REGULAR_EXPRESSION "autograd needs a float or double tensor")

@@ -172,3 +172,17 @@ TEST(Tensor, FromBlobIsZeroCopy) {
   }
   EXPECT_TRUE(released);
 }
+
+TEST(Isa, FollowsTheCompileFlags) {
+  std::string isa = isa_name();
+#if defined(STRATA_PORTABLE) && STRATA_PORTABLE
+  EXPECT_EQ(isa, "portable");
+#elif defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__)
+  EXPECT_EQ(isa, "avx512");
+#elif defined(__AVX2__) && defined(__FMA__)
+  EXPECT_EQ(isa, "avx2");
+#else
+  EXPECT_EQ(isa, "portable");
+#endif
+  std::cout << "kernels compiled for: " << isa << "\n";
+}
