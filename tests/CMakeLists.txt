@@ -62,6 +62,7 @@ set(STRATA_TESTS
   "test_ops|unit|unit/test_ops.cpp,unit/test_nn_ops.cpp"
   "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp"
   "test_gradcheck_self|gradcheck|unit/test_gradcheck_self.cpp"
+  "test_nn|unit|unit/test_nn_module.cpp"
   "test_threads|unit|unit/test_threads.cpp"
   "test_profiler|unit|unit/test_profiler.cpp"
 )
