@@ -2,13 +2,26 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# strata_add_test(<name> [LABELS <label>...] SOURCES <file>...)
+# strata_add_test(<name> [LABELS <label>...] SOURCES <file>... [LIBRARIES <target>...])
 #
 # Sources are relative to this directory.  Missing sources are left out with a
 # message; if none remain the target is skipped, so configure never fails on a
 # test file that has not been written yet.
 function(strata_add_test name)
-  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "LABELS;SOURCES")
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "LABELS;SOURCES;LIBRARIES")
+  # An optional dependency that is absent skips the test target (the tests
+  # that need a peer skip cleanly where it is missing).
+  foreach(_lib IN LISTS arg_LIBRARIES)
+    if(_lib STREQUAL "torch")
+      if(NOT STRATA_TESTS_HAVE_TORCH)
+        message(STATUS "strata: ${name}: skipped, LibTorch not found")
+        return()
+      endif()
+    elseif(NOT TARGET ${_lib})
+      message(STATUS "strata: ${name}: skipped, ${_lib} not found")
+      return()
+    endif()
+  endforeach()
   if(NOT arg_SOURCES)
     message(FATAL_ERROR "strata_add_test(${name}): no SOURCES given")
   endif()
@@ -37,6 +50,14 @@ function(strata_add_test name)
   add_executable(${name} ${_present})
   strata_target_options(${name})
   target_link_libraries(${name} PRIVATE GTest::gtest_main)
+  foreach(_lib IN LISTS arg_LIBRARIES)
+    if(_lib STREQUAL "torch")
+      target_link_libraries(${name} PRIVATE ${TORCH_LIBRARIES})
+      target_compile_definitions(${name} PRIVATE STRATA_HAVE_TORCH=1)
+    else()
+      target_link_libraries(${name} PRIVATE ${_lib})
+    endif()
+  endforeach()
   gtest_discover_tests(${name}
     TEST_LIST ${name}_TESTS
     DISCOVERY_TIMEOUT 60)
@@ -55,7 +76,12 @@ function(strata_add_test name)
   set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES ${_present})
 endfunction()
 
-# name | labels (comma separated) | sources (comma separated)
+# LibTorch is a numerical oracle for a few tests, used where it is installed
+# (scripts/test does not install it; scripts/bench does).
+find_package(Torch QUIET)
+set(STRATA_TESTS_HAVE_TORCH ${Torch_FOUND})
+
+# name | labels (comma separated) | sources (comma separated) [| libraries (comma separated; "torch" = LibTorch)]
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp"
   "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
@@ -65,6 +91,12 @@ set(STRATA_TESTS
   "test_nn|unit|unit/test_nn_module.cpp"
   "test_threads|unit|unit/test_threads.cpp"
   "test_profiler|unit|unit/test_profiler.cpp"
+  "test_optim|unit|unit/test_optim.cpp,unit/test_schedule.cpp"
+  "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
+  "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
+  "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp"
+  "test_checkpoint|integration|unit/test_checkpoint.cpp"
+  "test_train|unit|unit/test_train_utils.cpp"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
@@ -77,9 +109,15 @@ foreach(_entry IN LISTS STRATA_TESTS)
   list(GET _fields 0 _name)
   list(GET _fields 1 _labels)
   list(GET _fields 2 _sources)
+  set(_libs "")
+  list(LENGTH _fields _nfields)
+  if(_nfields GREATER 3)
+    list(GET _fields 3 _libs)
+    string(REPLACE "," ";" _libs "${_libs}")
+  endif()
   string(REPLACE "," ";" _labels "${_labels}")
   string(REPLACE "," ";" _sources "${_sources}")
-  strata_add_test(${_name} LABELS ${_labels} SOURCES ${_sources})
+  strata_add_test(${_name} LABELS ${_labels} SOURCES ${_sources} LIBRARIES ${_libs})
 endforeach()
 
 get_property(_strata_used GLOBAL PROPERTY STRATA_TEST_SOURCES)
