@@ -78,8 +78,12 @@ endfunction()
 
 # LibTorch is a numerical oracle for a few tests, used where it is installed
 # (scripts/test does not install it; scripts/bench does).
-find_package(Torch QUIET)
-set(STRATA_TESTS_HAVE_TORCH ${Torch_FOUND})
+option(STRATA_TESTS_USE_TORCH "Build the tests that compare against LibTorch when it is found" ON)
+set(STRATA_TESTS_HAVE_TORCH OFF)
+if(STRATA_TESTS_USE_TORCH)
+  find_package(Torch QUIET)
+  set(STRATA_TESTS_HAVE_TORCH ${Torch_FOUND})
+endif()
 
 # name | labels (comma separated) | sources (comma separated) [| libraries (comma separated; "torch" = LibTorch)]
 set(STRATA_TESTS
