@@ -85,6 +85,9 @@ if(STRATA_TESTS_USE_TORCH)
   set(STRATA_TESTS_HAVE_TORCH ${Torch_FOUND})
 endif()
 
+# libpng independently decodes the PNGs strata writes (the writer itself needs no library).
+find_package(PNG QUIET)
+
 # name | labels (comma separated) | sources (comma separated) [| libraries (comma separated; "torch" = LibTorch)]
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp"
@@ -101,6 +104,7 @@ set(STRATA_TESTS
   "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp"
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
   "test_train|unit|unit/test_train_utils.cpp"
+  "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
