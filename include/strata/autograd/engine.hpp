@@ -5,6 +5,7 @@
 #include <queue>
 #include <unordered_map>
 #include <unordered_set>
+#include <utility>
 #include <vector>
 
 #include "../core/iterate.hpp"
@@ -13,16 +14,6 @@
 namespace strata::autograd {
 
 namespace detail {
-template <class T>
-bool has_nonfinite(const Tensor<T>& t) {
-  bool bad = false;
-  strata::detail::for_each_run<1>(t.shape(), {t.strides()}, 0, t.numel(), [&](auto off, auto inner, int64_t len) {
-    const T* p = t.data() + off[0];
-    for (int64_t i = 0; i < len; ++i) bad |= !std::isfinite(p[i * inner[0]]);
-  });
-  return bad;
-}
-
 // Gradients reaching a tensor through several paths are summed.
 template <class T>
 Tensor<T> accumulate(const Tensor<T>& a, const Tensor<T>& b) {
@@ -83,6 +74,10 @@ void run_backward(const Tensor<T>& root, const Tensor<T>& seed, BackwardOptions 
                     " has no double-backward rule, so create_graph=true cannot differentiate through it");
       std::optional<profiler::Scope> scope;
       if (profiler::enabled()) scope.emplace(n->name() + " backward", profiler::Phase::backward);
+      struct InBackward {  // restores the flag on exceptions too
+        bool prev = std::exchange(detail::in_backward_flag(), true);
+        ~InBackward() { detail::in_backward_flag() = prev; }
+      } in_backward;
       grads = n->apply(g);
     }
     ran.push_back(n);

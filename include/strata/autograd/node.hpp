@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "../core/iterate.hpp"
 #include "../core/profiler.hpp"
 #include "../core/tensor_class.hpp"
 #include "grad_mode.hpp"
@@ -111,7 +112,23 @@ class AccumulateGrad final : public Node<T> {
 
 namespace detail {
 template <class T>
-bool has_nonfinite(const Tensor<T>& t);  // in engine.hpp
+bool has_nonfinite(const Tensor<T>& t) {
+  bool bad = false;
+  strata::detail::for_each_run<1>(t.shape(), {t.strides()}, 0, t.numel(), [&](auto off, auto inner, int64_t len) {
+    const T* p = t.data() + off[0];
+    for (int64_t i = 0; i < len; ++i) bad |= !std::isfinite(p[i * inner[0]]);
+  });
+  return bad;
+}
+
+// True while a backward closure runs. Anomaly mode then skips the forward
+// check of the ops inside it: the engine checks the gradients the closure
+// returns and names the backward, so sqrt at 0 reports "the backward of sqrt",
+// not an rsqrt the user never called (PyTorch names SqrtBackward0 likewise).
+inline bool& in_backward_flag() {
+  thread_local bool on = false;
+  return on;
+}
 
 template <class T>
 std::shared_ptr<Node<T>> edge_of(const Tensor<T>& t) {
@@ -130,17 +147,17 @@ template <class T, class Inputs, class F>
 Tensor<T> record_inputs(const char* name, Tensor<T> out, const Inputs& inputs, F backward,
                         bool double_differentiable = true) {
   if constexpr (is_differentiable_v<T>) {
-    if (is_anomaly_enabled() && detail::has_nonfinite(out))
+    if (is_anomaly_enabled() && !detail::in_backward_flag() && detail::has_nonfinite(out))
       throw Error(std::string("anomaly: the forward of ") + name + " produced a NaN or Inf");
     if (!is_grad_enabled()) return out;
     uint32_t bits = 0;
     std::size_t i = 0;
     for (const auto& t : inputs) {
+      check(i < 32, name, ": an op records at most 32 inputs");
       if (t.defined() && t.requires_grad()) bits |= 1u << i;
       ++i;
     }
     if (!bits) return out;
-    check(i <= 32, name, ": an op records at most 32 inputs");
     auto node = std::make_shared<FunctionNode<T, F>>(name, std::move(backward), Needs(bits), double_differentiable);
     node->next.reserve(i);
     for (const auto& t : inputs) node->next.push_back(detail::edge_of(t));

@@ -54,7 +54,11 @@ Tensor<T> softplus(const Tensor<T>& x, Scalar<T> beta = T(1), Scalar<T> threshol
   return detail::unary(
       "softplus", x,
       [=](T v) { return v * beta > threshold ? v : std::log1p(std::exp(v * beta)) / beta; },
-      [=](const Tensor<T>& g, const Tensor<T>& x) { return g * sigmoid(x * beta); });
+      [=](const Tensor<T>& g, const Tensor<T>& x) {
+        // Slope 1 where the forward is linear, as PyTorch's backward.
+        Tensor<T> bx = x * beta;
+        return g * where(gt(bx, threshold), detail::scalar_tensor(T(1)), sigmoid(bx));
+      });
 }
 
 }  // namespace strata
