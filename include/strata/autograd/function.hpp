@@ -12,11 +12,15 @@
 //   }
 //
 // The forward runs without recording a graph. The backward receives the
-// inputs (checked against in-place modification), the output (detached) and
-// the output's gradient, and returns one gradient per input (an undefined
-// Tensor for "none"). If the backward is written with strata ops it can be
-// differentiated again; pass double_differentiable = false when it is not
-// (raw kernels), and create_graph through it raises an error.
+// inputs (checked against in-place modification), the output and the
+// output's gradient, and returns one gradient per input (an undefined Tensor
+// for "none"). If the backward is written with strata ops from the inputs and
+// the gradient it can be differentiated again. The output it receives is
+// DETACHED (keeping it attached would make the graph a cycle): a backward
+// that computes from it is right to first order but not to second, so such a
+// function must pass double_differentiable = false, as must one whose
+// backward uses raw kernels; create_graph through it then raises an error.
+// gradgradcheck finds a function that forgot to.
 #include <string>
 #include <vector>
 

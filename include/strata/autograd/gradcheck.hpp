@@ -74,14 +74,19 @@ inline Tensor<double> project(const Tensor<double>& out, uint64_t seed) {
 // d project(fn(x)) / dx for each input, zeros where no gradient arrives.
 inline std::vector<Tensor<double>> gradients(const GradcheckFn& fn, const std::vector<Tensor<double>>& leaves,
                                              uint64_t seed, bool create_graph) {
+  // A create_graph gradient held by a leaf references the leaf again (as in
+  // PyTorch), so the leaves' gradients are cleared on every way out.
+  struct ClearGrads {
+    const std::vector<Tensor<double>>& leaves;
+    ~ClearGrads() {
+      for (auto l : leaves) l.zero_grad();
+    }
+  } clear{leaves};
   for (auto l : leaves) l.zero_grad();
   Tensor<double> loss = project(fn(leaves), seed);
   std::vector<Tensor<double>> g;
   if (loss.requires_grad()) loss.backward({.retain_graph = false, .create_graph = create_graph});
-  for (auto l : leaves) {
-    g.push_back(l.grad().defined() ? l.grad() : zeros<double>(l.shape()));
-    l.zero_grad();
-  }
+  for (auto l : leaves) g.push_back(l.grad().defined() ? l.grad() : zeros<double>(l.shape()));
   return g;
 }
 
