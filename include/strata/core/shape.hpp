@@ -56,7 +56,10 @@ class Shape {
   }
   std::string str() const {
     std::string s = "[";
-    for (int i = 0; i < n_; ++i) s += (i ? "," : "") + std::to_string(d_[static_cast<std::size_t>(i)]);
+    for (int i = 0; i < n_; ++i) {
+      if (i) s += ',';
+      s += std::to_string(d_[static_cast<std::size_t>(i)]);  // appended piecewise: g++ 12 warns on "," + string
+    }
     return s + "]";
   }
   friend std::ostream& operator<<(std::ostream& os, const Shape& s) { return os << s.str(); }
