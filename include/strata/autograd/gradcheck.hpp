@@ -97,7 +97,10 @@ inline std::string index_string(const Shape& shape, int64_t flat) {
     flat /= std::max<int64_t>(shape[d], 1);
   }
   std::string s = "[";
-  for (std::size_t i = 0; i < idx.size(); ++i) s += (i ? "," : "") + std::to_string(idx[i]);
+  for (std::size_t i = 0; i < idx.size(); ++i) {
+    if (i) s += ',';
+    s += std::to_string(idx[i]);
+  }
   return s + "]";
 }
 
