@@ -1,0 +1,238 @@
+#pragma once
+// Matrix products: the GEMM kernel (Eigen inside fixed M/N blocks), matmul
+// with torch.matmul semantics, bmm and linear. Backward rules are matmuls
+// themselves, so double backward works.
+#include <Eigen/Core>
+#include <algorithm>
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "../autograd/node.hpp"
+#include "../core/parallel.hpp"
+#include "../core/tensor.hpp"
+#include "elementwise.hpp"
+#include "reduce.hpp"
+
+namespace strata {
+
+namespace detail {
+
+// One block of C = alpha·op(A)·op(B) + beta·C, computed by Eigen on the
+// calling thread. Pointers are already offset to the block.
+template <class T>
+void gemm_block(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, const T* a, int64_t lda,
+                const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
+  using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using Stride = Eigen::OuterStride<>;
+  using ConstMap = Eigen::Map<const Mat, 0, Stride>;
+  Eigen::Map<Mat, 0, Stride> C(c, m, n, Stride(ldc));
+  // beta == 0 must not read C (it may be uninitialized, even NaN), as in BLAS.
+  if (beta == T(0)) C.setZero();
+  else if (beta != T(1)) C *= beta;
+  if (k == 0 || alpha == T(0)) return;
+  if (!trans_a && !trans_b)
+    C.noalias() += alpha * ConstMap(a, m, k, Stride(lda)) * ConstMap(b, k, n, Stride(ldb));
+  else if (trans_a && !trans_b)
+    C.noalias() += alpha * ConstMap(a, k, m, Stride(lda)).transpose() * ConstMap(b, k, n, Stride(ldb));
+  else if (!trans_a && trans_b)
+    C.noalias() += alpha * ConstMap(a, m, k, Stride(lda)) * ConstMap(b, n, k, Stride(ldb)).transpose();
+  else
+    C.noalias() +=
+        alpha * ConstMap(a, k, m, Stride(lda)).transpose() * ConstMap(b, n, k, Stride(ldb)).transpose();
+}
+
+// Block sizes of the M/N split. They depend on (m, n, k) only, so every
+// element of C is computed by the same Eigen call, with the same rounding,
+// whatever the thread count. K is never split.
+struct GemmBlocks {
+  int64_t bm, bn;
+};
+inline GemmBlocks gemm_blocks(int64_t m, int64_t n, int64_t k) {
+  constexpr int64_t kSmall = 64 * 64 * 64;
+  if (m * n * k < kSmall) return {std::max<int64_t>(m, 1), std::max<int64_t>(n, 1)};
+  auto ceil_div = [](int64_t a, int64_t b) { return (a + b - 1) / b; };
+  // Row panels of at most 256 rows, full width up to 1024 columns: big
+  // enough that Eigen's packing of B per panel costs little. An even number
+  // of panels balances two threads; small-M products are cut into column
+  // panels instead, so that there are a few blocks to share.
+  int64_t rb = ceil_div(m, 256);
+  if (rb > 1 && rb % 2 == 1) ++rb;
+  int64_t cb = n > 1024 ? ceil_div(n, 512) : 1;
+  if (rb * cb < 4 && n >= 256) cb = std::max(cb, std::min(ceil_div(n, 128), ceil_div(4, rb)));
+  if (rb * cb < 2 && m >= 64) rb = 2;
+  int64_t bm = std::min(m, ceil_div(ceil_div(m, rb), 8) * 8), bn = std::min(n, ceil_div(ceil_div(n, cb), 8) * 8);
+  return {std::max<int64_t>(bm, 1), std::max<int64_t>(bn, 1)};
+}
+
+// Row-major C[m,n] = alpha·op(A)·op(B) + beta·C. op(A) is m×k: A is stored
+// m×k (row stride lda) or, with trans_a, k×m. Likewise op(B) is k×n.
+template <class T>
+void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, const T* a, int64_t lda,
+          const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
+  if (m <= 0 || n <= 0) return;
+  GemmBlocks bl = gemm_blocks(m, n, k);
+  int64_t mb = (m + bl.bm - 1) / bl.bm, nb = (n + bl.bn - 1) / bl.bn;
+  parallel_for(mb * nb, 1, [&](int64_t lo, int64_t hi) {
+    for (int64_t t = lo; t < hi; ++t) {
+      int64_t i0 = (t / nb) * bl.bm, j0 = (t % nb) * bl.bn;
+      int64_t bm = std::min(bl.bm, m - i0), bn = std::min(bl.bn, n - j0);
+      const T* pa = trans_a ? a + i0 : a + i0 * lda;
+      const T* pb = trans_b ? b + j0 * ldb : b + j0;
+      gemm_block(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc);
+    }
+  });
+}
+
+// How GEMM can read the last two dims of a tensor without a copy.
+struct MatrixLayout {
+  bool ok = false;     // false: needs a contiguous copy
+  bool trans = false;  // stored transposed (column-major)
+  int64_t ld = 1;
+};
+inline MatrixLayout matrix_layout(int64_t rows, int64_t cols, int64_t s_row, int64_t s_col) {
+  // Size-1 dims have meaningless strides; pick the other layout's natural one.
+  if ((cols == 1 || s_col == 1) && (rows == 1 || s_row >= std::max<int64_t>(cols, 1)))
+    return {true, false, rows == 1 ? std::max<int64_t>(cols, 1) : s_row};
+  if ((rows == 1 || s_row == 1) && (cols == 1 || s_col >= std::max<int64_t>(rows, 1)))
+    return {true, true, cols == 1 ? std::max<int64_t>(rows, 1) : s_col};
+  return {};
+}
+
+// The forward kernel: a [..., n, k], b [..., k, m] (both at least 2-D) ->
+// fresh [broadcast(...), n, m]. Batch dims are read through broadcast
+// strides (no expanded copies).
+template <class T>
+Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
+  int na = a.ndim(), nbd = b.ndim();
+  int64_t n = a.shape()[na - 2], k = a.shape()[na - 1], m = b.shape()[nbd - 1];
+  Shape ba(a.shape().begin(), a.shape().end() - 2), bb(b.shape().begin(), b.shape().end() - 2);
+  Shape batch = broadcast_shapes(ba, bb, "matmul");
+  MatrixLayout la = matrix_layout(n, k, a.strides()[na - 2], a.strides()[na - 1]);
+  MatrixLayout lb = matrix_layout(k, m, b.strides()[nbd - 2], b.strides()[nbd - 1]);
+  if (!la.ok) {
+    a = copy_contiguous(a);
+    la = {true, false, std::max<int64_t>(k, 1)};
+  }
+  if (!lb.ok) {
+    b = copy_contiguous(b);
+    lb = {true, false, std::max<int64_t>(m, 1)};
+  }
+  Shape out_shape = batch;
+  out_shape.push_back(n);
+  out_shape.push_back(m);
+  Tensor<T> out(out_shape);
+  int64_t count = batch.numel();
+  if (out.numel() == 0) return out;
+  Strides sa = broadcast_strides(ba, Strides(a.strides().begin(), a.strides().end() - 2), batch);
+  Strides sb = broadcast_strides(bb, Strides(b.strides().begin(), b.strides().end() - 2), batch);
+  const T* pa = a.data();
+  const T* pb = b.data();
+  T* po = out.data();
+  auto one = [&](int64_t i) {
+    int64_t oa = 0, ob = 0, rem = i;
+    for (int d = batch.ndim() - 1; d >= 0; --d) {
+      int64_t idx = rem % batch[d];
+      rem /= batch[d];
+      oa += idx * sa[d];
+      ob += idx * sb[d];
+    }
+    gemm<T>(la.trans, lb.trans, n, m, k, T(1), pa + oa, la.ld, pb + ob, lb.ld, T(0), po + i * n * m, m);
+  };
+  // Matrices big enough to be split run one after another, each gemm using
+  // the threads; smaller ones spread over the batch (each gemm then runs
+  // serially, with the same blocks, so the result does not change).
+  GemmBlocks bl = gemm_blocks(n, m, k);
+  int64_t blocks = ((n + bl.bm - 1) / bl.bm) * ((m + bl.bn - 1) / bl.bn);
+  int64_t work = std::max<int64_t>(1, n * m * std::max<int64_t>(k, 1));
+  int64_t grain = std::max<int64_t>(1, (int64_t{64} * 64 * 64) / work);
+  if (count == 1 || blocks >= 4 || grain >= count) {
+    for (int64_t i = 0; i < count; ++i) one(i);
+  } else {
+    parallel_for(count, grain, [&](int64_t lo, int64_t hi) {
+      for (int64_t i = lo; i < hi; ++i) one(i);
+    });
+  }
+  return out;
+}
+
+// a [..., n, k], b [..., k, m], both at least 2-D.
+template <class T>
+Tensor<T> matmul_nd(const Tensor<T>& a, const Tensor<T>& b) {
+  profiler::Scope scope("matmul");
+  Tensor<T> out = matmul_kernel(a, b);
+  return autograd::record<T>("matmul", out, {a, b},
+                             [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b)](
+                                 const Tensor<T>& g, autograd::Needs need) {
+                               const Tensor<T>& a = sa.get("matmul");
+                               const Tensor<T>& b = sb.get("matmul");
+                               Tensor<T> ga, gb;
+                               if (need[0]) ga = sum_to(matmul_nd(g, b.transpose(-1, -2)), a.shape());
+                               if (need[1]) gb = sum_to(matmul_nd(a.transpose(-1, -2), g), b.shape());
+                               return autograd::Grads<T>{ga, gb};
+                             });
+}
+
+}  // namespace detail
+
+// torch.matmul: 1-D·1-D -> [] (dot); [k]·[..., k, m] -> [..., m];
+// [..., n, k]·[k] -> [..., n]; a: [..., n, k], b: [..., k, m] -> [..., n, m]
+// with the batch dims broadcast.
+template <class T>
+Tensor<T> matmul(const Tensor<T>& a, const Tensor<T>& b) {
+  check<ShapeError>(a.ndim() >= 1 && b.ndim() >= 1, "matmul: both arguments need at least 1 dimension, got a ",
+                    a.shape(), " and b ", b.shape());
+  int64_t ka = a.shape()[a.ndim() - 1];
+  int64_t kb = b.ndim() == 1 ? b.shape()[0] : b.shape()[b.ndim() - 2];
+  check<ShapeError>(ka == kb, "matmul: inner dimensions differ: a is ", a.shape(), ", b is ", b.shape());
+  for (int i = 3; i <= std::min(a.ndim(), b.ndim()); ++i) {
+    int64_t da = a.shape()[a.ndim() - i], db = b.shape()[b.ndim() - i];
+    check<ShapeError>(da == db || da == 1 || db == 1, "matmul: batch dimensions cannot be broadcast: a is ",
+                      a.shape(), ", b is ", b.shape());
+  }
+  if (a.ndim() == 1 && b.ndim() == 1) return detail::matmul_nd(a.unsqueeze(0), b.unsqueeze(1)).reshape({});
+  if (a.ndim() == 1) return matmul(a.unsqueeze(0), b).squeeze(-2);
+  if (b.ndim() == 1) return matmul(a, b.unsqueeze(1)).squeeze(-1);
+  // [..., n, k]·[k, m]: one tall GEMM instead of a batch of short ones.
+  if (b.ndim() == 2 && a.ndim() > 2 && a.is_contiguous()) {
+    std::vector<int64_t> s = a.shape().vec();
+    s.back() = b.shape()[1];
+    return detail::matmul_nd(a.reshape({-1, ka}), b).reshape(s);
+  }
+  return detail::matmul_nd(a, b);
+}
+
+// a: [B, n, k], b: [B, k, m] -> [B, n, m] (no broadcasting)
+template <class T>
+Tensor<T> bmm(const Tensor<T>& a, const Tensor<T>& b) {
+  check<ShapeError>(a.ndim() == 3 && b.ndim() == 3, "bmm: expected two 3-D tensors, got a ", a.shape(), " and b ",
+                    b.shape());
+  check<ShapeError>(a.shape()[0] == b.shape()[0], "bmm: batch sizes differ: a is ", a.shape(), ", b is ",
+                    b.shape());
+  check<ShapeError>(a.shape()[2] == b.shape()[1], "bmm: inner dimensions differ: a is ", a.shape(), ", b is ",
+                    b.shape());
+  return detail::matmul_nd(a, b);
+}
+
+// x: [..., in], w: [out, in], b: [out] or undefined -> [..., out] = x·wᵀ + b
+template <class T>
+Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Tensor<T>()) {
+  profiler::Scope scope("linear");
+  check<ShapeError>(w.ndim() == 2, "linear: weight must be 2-D [out, in], got ", w.shape());
+  check<ShapeError>(x.ndim() >= 1 && x.shape()[x.ndim() - 1] == w.shape()[1], "linear: input ", x.shape(),
+                    " does not end in the weight's in_features (weight is ", w.shape(), ")");
+  if (b.defined())
+    check<ShapeError>(b.ndim() == 1 && b.shape()[0] == w.shape()[0], "linear: bias must be [", w.shape()[0],
+                      "] for weight ", w.shape(), ", got ", b.shape());
+  Tensor<T> y;
+  if (x.ndim() == 2) {
+    y = detail::matmul_nd(x, w.t());
+  } else {
+    std::vector<int64_t> s = x.shape().vec();
+    s.back() = w.shape()[0];
+    y = detail::matmul_nd(x.reshape({-1, w.shape()[1]}), w.t()).reshape(s);
+  }
+  return b.defined() ? add(y, b) : y;
+}
+
+}  // namespace strata
