@@ -3,7 +3,10 @@
 # comparisons, built only where LibTorch (Debian: libtorch-dev) is found; they
 # get STRATA_HAVE_TORCH=1.
 find_package(benchmark REQUIRED)
-find_package(Torch QUIET)
+# clang 14 cannot compile LibTorch 1.13's headers as C++20: the peers build with g++.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  find_package(Torch QUIET)
+endif()
 
 # Custom target building every benchmark; scripts/bench builds this.
 add_custom_target(strata_benchmarks)

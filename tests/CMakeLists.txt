@@ -80,7 +80,9 @@ endfunction()
 # (scripts/test does not install it; scripts/bench does).
 option(STRATA_TESTS_USE_TORCH "Build the tests that compare against LibTorch when it is found" ON)
 set(STRATA_TESTS_HAVE_TORCH OFF)
-if(STRATA_TESTS_USE_TORCH)
+# clang 14 cannot compile LibTorch 1.13's headers as C++20 (incomplete
+# c10::IValue in std::vector), so the comparisons are built with g++ only.
+if(STRATA_TESTS_USE_TORCH AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   find_package(Torch QUIET)
   set(STRATA_TESTS_HAVE_TORCH ${Torch_FOUND})
 endif()
@@ -96,6 +98,7 @@ set(STRATA_TESTS
   "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp"
   "test_gradcheck_self|gradcheck|unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
+  "test_nn_layers|gradcheck|unit/test_nn_layers.cpp"
   "test_threads|unit|unit/test_threads.cpp"
   "test_profiler|unit|unit/test_profiler.cpp"
   "test_optim|unit|unit/test_optim.cpp,unit/test_schedule.cpp"
@@ -178,3 +181,4 @@ add_test(NAME compile_fail_int_requires_grad
           ${CMAKE_CURRENT_SOURCE_DIR}/compile_fail/int_requires_grad.cpp)
 set_tests_properties(compile_fail_int_requires_grad PROPERTIES
   LABELS unit PASS_REGULAR_EXPRESSION "autograd needs a float or double tensor")
+add_subdirectory(fuzz)
