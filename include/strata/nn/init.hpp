@@ -63,4 +63,39 @@ Tensor<T> trunc_normal(const Shape& s, Generator& gen, double mean = 0.0, double
   });
 }
 
+// ---- in-place forms (PyTorch's trailing-underscore initializers), for
+// re-initializing a registered parameter through its handle: the module's
+// registry shares the storage, so the new values are what it holds.
+
+// Overwrites p's values with v (same shape), outside autograd.
+template <class T>
+void assign_(Tensor<T> p, const Tensor<T>& v) {
+  check<ShapeError>(p.shape() == v.shape(), "init: cannot assign values of shape ", v.shape(),
+                    " to a parameter of shape ", p.shape());
+  NoGradGuard ng;
+  p.copy_(v);
+}
+
+template <class T>
+void zeros_(Tensor<T> p) {
+  assign_(p, zeros<T>(p.shape()));
+}
+
+template <class T>
+void xavier_uniform_(Tensor<T> p, Generator& gen, double gain = 1.0) {
+  assign_(p, xavier_uniform<T>(p.shape(), gen, gain));
+}
+
+template <class T>
+void trunc_normal_(Tensor<T> p, Generator& gen, double mean = 0.0, double std = 1.0, double lo = -2.0,
+                   double hi = 2.0) {
+  assign_(p, trunc_normal<T>(p.shape(), gen, mean, std, lo, hi));
+}
+
+template <class T>
+void normal_(Tensor<T> p, Generator& gen, double mean = 0.0, double std = 1.0) {
+  NoGradGuard ng;
+  assign_(p, randn<T>(p.shape(), gen) * static_cast<T>(std) + static_cast<T>(mean));
+}
+
 }  // namespace strata::nn::init

@@ -20,6 +20,17 @@ class Linear : public Module<T> {
   Tensor<T> forward(const Tensor<T>& x) const { return linear(x, weight, bias); }
   Tensor<T> operator()(const Tensor<T>& x) const { return forward(x); }
   int64_t in_features() const { return in_; }
+  // Re-initializes in place: xavier-uniform weight, zero bias (as DiT and
+  // PyTorch's MultiheadAttention projections start).
+  void reset_xavier(Generator& gen, double gain = 1.0) {
+    init::xavier_uniform_(weight, gen, gain);
+    if (bias.defined()) init::zeros_(bias);
+  }
+  // Both to zero (adaLN-Zero's modulation, zero-initialized output heads).
+  void reset_zeros() {
+    init::zeros_(weight);
+    if (bias.defined()) init::zeros_(bias);
+  }
   int64_t out_features() const { return out_; }
 
  private:

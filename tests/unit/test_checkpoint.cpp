@@ -1,0 +1,252 @@
+// Checkpoints: round trip, format version, crash safety under SIGKILL,
+// save-on-SIGTERM, keep-last-N, and bitwise-identical resume of a run with
+// dropout, shuffling, a warmup schedule, EMA and gradient clipping.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <strata/io/checkpoint.hpp>
+#include <strata/optim.hpp>
+#include <strata/strata.hpp>
+#include <strata/train/resume.hpp>
+#include <strata/train/signals.hpp>
+#include <thread>
+
+using namespace strata;
+namespace fs = std::filesystem;
+
+namespace {
+fs::path fresh_dir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() / ("strata-ckpt-" + name + "-" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+struct Net : nn::Module<float> {
+  std::shared_ptr<nn::Linear<float>> fc1, fc2;
+  explicit Net(Generator& g) {
+    fc1 = register_module("fc1", std::make_shared<nn::Linear<float>>(4, 16, g));
+    fc2 = register_module("fc2", std::make_shared<nn::Linear<float>>(16, 1, g));
+  }
+  Tensor<float> forward(const Tensor<float>& x, Generator& g) const {
+    return fc2->forward(dropout(gelu(fc1->forward(x)), 0.2, is_training(), g));
+  }
+};
+
+// A whole training run; trains from wherever `resume` puts it up to `stop`
+// steps, checkpointing at `save_at` (if >= 0). Returns the parameters' bytes.
+std::vector<float> run(int64_t stop, int64_t save_at, const std::string& dir, bool resume) {
+  Generator init(1), drop(2);
+  Generator data_gen(3);
+  Tensor<float> x = randn<float>({64, 4}, data_gen);
+  Tensor<float> y = sum(x * x, 1, true) * 0.5f;
+  Net net(init);
+  optim::AdamW<float> opt(optim::param_groups_no_decay(net.named_parameters(), 0.05), {.lr = 1e-2});
+  optim::LRScheduler<float> sched(opt, optim::CosineWarmup(100, 1000));  // still warming up at the end
+  optim::EMA<float> ema(net, 0.99);
+  train::Sampler sampler(64, {.batch_size = 8, .shuffle = true, .seed = 11});
+  train::Resumable<float> state;
+  state.model = &net;
+  state.optimizer = &opt;
+  state.scheduler = &sched;
+  state.ema = &ema;
+  state.generators = {{"dropout", &drop}};
+  io::CheckpointManager manager(dir, 2);
+  int64_t step = 0;
+  if (resume) {
+    auto path = manager.resolve_resume("auto");
+    EXPECT_TRUE(path.has_value());
+    if (!path) return {};
+    train::restore(io::CheckpointFile(*path), state);
+    step = state.step;
+    sampler.set_state(*state.loader);
+  }
+  for (;; ++step) {
+    if (step == save_at) {
+      state.step = step;
+      state.loader = sampler.state();
+      manager.save(step, train::capture(state));
+    }
+    if (step >= stop) break;
+    auto idx = sampler.next();
+    Tensor<int64_t> index = from_vector(idx);
+    Tensor<float> loss = mse_loss(net.forward(index_select(x, 0, index), drop), index_select(y, 0, index));
+    opt.zero_grad();
+    loss.backward();
+    optim::clip_grad_norm_(net.parameters(), 0.5);
+    opt.step();
+    sched.step();
+    ema.update(net);
+  }
+  std::vector<float> out;
+  for (auto& p : net.parameters())
+    for (float v : p.to_vector()) out.push_back(v);
+  auto guard = ema.swap_into(net);
+  for (auto& p : net.parameters())
+    for (float v : p.to_vector()) out.push_back(v);
+  return out;
+}
+}  // namespace
+
+TEST(Checkpoint, RoundTripWithVersionAndSections) {
+  auto dir = fresh_dir("roundtrip");
+  io::CheckpointData d;
+  d.add<float>("model.", {{"w", arange<float>(6).reshape({2, 3})}});
+  d.add<int64_t>("extra.", {{"ids", arange<int64_t>(4)}});
+  d.meta["step"] = 7;
+  d.meta["config"] = {{"lr", 0.1}};
+  std::string path = (dir / "a.safetensors").string();
+  io::save_checkpoint(path, d);
+  io::CheckpointFile f(path);
+  EXPECT_EQ(f.version(), io::kCheckpointFormatVersion);
+  EXPECT_EQ(f.meta()["step"], 7);
+  EXPECT_EQ(f.meta()["config"]["lr"], 0.1);
+  auto model = f.section<float>("model.");
+  ASSERT_EQ(model.size(), 1u);
+  EXPECT_EQ(model[0].first, "w");
+  EXPECT_EQ(model[0].second(1, 2), 5.0f);
+  EXPECT_EQ(f.section<int64_t>("extra.")[0].second(3), 3);
+  EXPECT_THROW(f.section<double>("model."), DtypeError);
+  // a checkpoint from a newer format is refused with a reason
+  io::Metadata meta{{io::kCheckpointVersionKey, "99"}, {io::kCheckpointMetaKey, "{}"}};
+  io::save_safetensors<float>((dir / "new.safetensors").string(), {{"w", zeros<float>({1})}}, meta);
+  try {
+    io::CheckpointFile g((dir / "new.safetensors").string());
+    FAIL();
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("newer strata"), std::string::npos) << e.what();
+  }
+  // a plain safetensors file is not a checkpoint
+  io::save_safetensors<float>((dir / "plain.safetensors").string(), {{"w", zeros<float>({1})}});
+  EXPECT_THROW(io::CheckpointFile((dir / "plain.safetensors").string()), IoError);
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, ManagerKeepsLastNAndResolvesResume) {
+  auto dir = fresh_dir("manager");
+  io::CheckpointManager m(dir.string(), 2);
+  EXPECT_FALSE(m.resolve_resume("auto").has_value());
+  for (int64_t s : {10, 20, 30}) {
+    io::CheckpointData d;
+    d.add<float>("model.", {{"w", full<float>({2}, static_cast<float>(s))}});
+    m.save(s, d);
+  }
+  EXPECT_EQ(m.steps(), (std::vector<int64_t>{20, 30}));
+  EXPECT_EQ(*m.resolve_resume("auto"), m.path_for(30));
+  EXPECT_FALSE(m.resolve_resume("none").has_value());
+  EXPECT_THROW(m.resolve_resume((dir / "nope").string()), IoError);
+  // a torn newest file is skipped in favour of the last good one
+  { std::ofstream(m.path_for(40)) << "garbage"; }
+  EXPECT_EQ(*m.latest(), m.path_for(30));
+  fs::remove_all(dir);
+}
+
+// A writer process is SIGKILLed at random points while it saves checkpoints
+// of growing steps; whatever is on disk afterwards must load, and its
+// content must be the step its name says.
+TEST(Checkpoint, KilledWriterLeavesTheLastGoodCheckpoint) {
+  auto dir = fresh_dir("kill");
+  for (int trial = 0; trial < 8; ++trial) {
+    pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      io::CheckpointManager m(dir.string(), 3);
+      int64_t start = m.steps().empty() ? 0 : m.steps().back() + 1;
+      for (int64_t s = start;; ++s) {
+        io::CheckpointData d;
+        d.add<float>("model.", {{"w", full<float>({256, 1024}, static_cast<float>(s))}});  // 1 MiB
+        m.save(s, d);
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20 + 37 * trial % 90));
+    kill(pid, SIGKILL);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    io::CheckpointManager m(dir.string(), 3);
+    auto latest = m.latest();
+    if (!latest) continue;  // killed before the first save finished
+    io::CheckpointFile f(*latest);
+    int64_t step = f.meta()["step"].get<int64_t>();
+    EXPECT_EQ(*latest, m.path_for(step));
+    auto w = f.section<float>("model.")[0].second;
+    EXPECT_EQ(min(w).item(), static_cast<float>(step));
+    EXPECT_EQ(max(w).item(), static_cast<float>(step));
+  }
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, SigtermSavesBeforeExit) {
+  auto dir = fresh_dir("sigterm");
+  int pipefd[2];
+  ASSERT_EQ(pipe(pipefd), 0);
+  pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    close(pipefd[0]);
+    train::StopSignal stop;
+    (void)!write(pipefd[1], "r", 1);  // ready
+    int64_t step = 0;
+    while (!stop.requested()) {
+      ++step;
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    io::CheckpointManager m(dir.string(), 1);
+    io::CheckpointData d;
+    d.meta["signal"] = stop.signal();
+    m.save(step, d);
+    _exit(0);
+  }
+  close(pipefd[1]);
+  char c;
+  ASSERT_EQ(read(pipefd[0], &c, 1), 1);
+  std::this_thread::sleep_for(std::chrono::milliseconds(30));
+  kill(pid, SIGTERM);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  io::CheckpointManager m(dir.string(), 1);
+  ASSERT_TRUE(m.latest().has_value());
+  EXPECT_EQ(io::CheckpointFile(*m.latest()).meta()["signal"], SIGTERM);
+  fs::remove_all(dir);
+}
+
+// Train 40 steps straight; or train 20, save, and continue in a new process
+// from the checkpoint: the parameters (and EMA) must agree to the bit.
+TEST(Checkpoint, ResumeIsBitwiseIdentical) {
+  auto dir = fresh_dir("resume");
+  std::vector<float> straight = run(40, -1, (dir / "a").string(), false);
+  (void)run(20, 20, (dir / "b").string(), false);  // stops right after saving at step 20
+  int fds[2];
+  ASSERT_EQ(pipe(fds), 0);
+  pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {  // the new process: nothing but the checkpoint carries over
+    close(fds[0]);
+    std::vector<float> resumed = run(40, -1, (dir / "b").string(), true);
+    std::size_t n = resumed.size();
+    (void)!write(fds[1], &n, sizeof n);
+    (void)!write(fds[1], resumed.data(), n * sizeof(float));
+    _exit(0);
+  }
+  close(fds[1]);
+  std::size_t n = 0;
+  ASSERT_EQ(read(fds[0], &n, sizeof n), static_cast<ssize_t>(sizeof n));
+  std::vector<float> resumed(n);
+  std::size_t got = 0;
+  while (got < n * sizeof(float)) {
+    ssize_t r = read(fds[0], reinterpret_cast<char*>(resumed.data()) + got, n * sizeof(float) - got);
+    ASSERT_GT(r, 0);
+    got += static_cast<std::size_t>(r);
+  }
+  waitpid(pid, nullptr, 0);
+  ASSERT_EQ(resumed.size(), straight.size());
+  EXPECT_EQ(std::memcmp(resumed.data(), straight.data(), n * sizeof(float)), 0);
+  // and the run really moved: a run of 20 steps differs
+  EXPECT_NE(run(20, -1, (dir / "c").string(), false), straight);
+  fs::remove_all(dir);
+}
