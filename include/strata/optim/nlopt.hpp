@@ -128,6 +128,13 @@ struct NloptProblem {
     }
   }
 
+  // x holds NLopt's best point, also when it fails: leave it in the
+  // parameters, without the gradient of whichever point was evaluated last.
+  void finish(const double* x) {
+    unpack(x);
+    for (auto& p : params) p.zero_grad();
+  }
+
   double evaluate(const double* x, double* grad) {
     ++evaluations;
     unpack(x);
@@ -283,18 +290,17 @@ NloptResult nlopt_minimize(std::type_identity_t<std::function<Tensor<T>()>> loss
   } catch (const nlopt::forced_stop&) {
     if (problem.error) std::rethrow_exception(problem.error);
     code = nlopt::FORCED_STOP;
-  } catch (const Error& e) {
-    // x holds NLopt's best point even when it fails; leave it in the parameters.
+  } catch (const Error&) {
     if (problem.error) std::rethrow_exception(problem.error);
     bool roundoff = opt.last_optimize_result() == nlopt::ROUNDOFF_LIMITED;
     if (!roundoff || options.throw_on_roundoff) {
-      if (problem.evaluations > 0) problem.unpack(x.data());
+      if (problem.evaluations > 0) problem.finish(x.data());
       throw;
     }
     code = nlopt::ROUNDOFF_LIMITED;
     best = opt.last_optimum_value();
   }
-  problem.unpack(x.data());
+  problem.finish(x.data());
   result.loss = best;
   result.evaluations = problem.evaluations;
   result.code = code;
