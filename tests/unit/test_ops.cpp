@@ -322,7 +322,8 @@ TEST(Reduce, LargeInputsMatchNaiveLoopsForAnyThreadCount) {
       col[static_cast<std::size_t>(j)] += x;
       total += x * b.at({j}) + x;
     }
-  for (std::size_t k = 0; k < want.size(); ++k) ASSERT_DOUBLE_EQ(runs[0][k], want[k]) << k;
+  // The reference loop may be compiled with fused multiply-adds (-march=native), the two-op chain is not.
+  for (std::size_t k = 0; k < want.size(); ++k) ASSERT_NEAR(runs[0][k], want[k], 1e-14 * (1 + std::abs(want[k]))) << k;
   for (std::size_t j = 0; j < col.size(); ++j) EXPECT_NEAR(runs[0][want.size() + j], col[j], 1e-12);
   EXPECT_NEAR(runs[0].back(), total, 1e-9);
 }

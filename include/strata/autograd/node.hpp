@@ -153,8 +153,10 @@ Tensor<T> record_inputs(const char* name, Tensor<T> out, const Inputs& inputs, F
     uint32_t bits = 0;
     std::size_t i = 0;
     for (const auto& t : inputs) {
-      check(i < 32, name, ": an op records at most 32 inputs");
-      if (t.defined() && t.requires_grad()) bits |= 1u << i;
+      if (t.defined() && t.requires_grad()) {
+        check(i < 32, name, ": an op records at most 32 inputs that require grad");
+        bits |= 1u << i;
+      }
       ++i;
     }
     if (!bits) return out;

@@ -17,7 +17,10 @@ namespace strata {
 namespace detail {
 inline std::string join_shapes_string(const std::vector<Shape>& shapes) {
   std::string s;
-  for (std::size_t i = 0; i < shapes.size(); ++i) s += (i ? ", " : "") + shapes[i].str();
+  for (std::size_t i = 0; i < shapes.size(); ++i) {
+    if (i) s += ", ";
+    s += shapes[i].str();
+  }
   return s;
 }
 

@@ -186,7 +186,10 @@ class CsvWriter {
       for (const auto& kv : row) columns_.push_back(kv.first);
     std::string text;
     if (!header_written_) {
-      for (std::size_t i = 0; i < columns_.size(); ++i) text += (i ? "," : "") + detail::csv_field(columns_[i]);
+      for (std::size_t i = 0; i < columns_.size(); ++i) {
+        if (i) text += ',';
+        text += detail::csv_field(columns_[i]);
+      }
       text += "\n";
       header_written_ = true;
     }
