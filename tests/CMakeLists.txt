@@ -2,6 +2,10 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The executables of the `unit` label: the sanitizer and portable CI passes
+# build only these.
+add_custom_target(strata_unit_tests)
+
 # strata_add_test(<name> [LABELS <label>...] SOURCES <file>... [LIBRARIES <target>...])
 #
 # Sources are relative to this directory.  Missing sources are left out with a
@@ -48,6 +52,9 @@ function(strata_add_test name)
   endif()
 
   add_executable(${name} ${_present})
+  if("unit" IN_LIST arg_LABELS)
+    add_dependencies(strata_unit_tests ${name})
+  endif()
   strata_target_options(${name})
   target_link_libraries(${name} PRIVATE GTest::gtest_main)
   foreach(_lib IN LISTS arg_LIBRARIES)
@@ -92,15 +99,13 @@ find_package(PNG QUIET)
 
 # name | labels (comma separated) | sources (comma separated) [| libraries (comma separated; "torch" = LibTorch)]
 set(STRATA_TESTS
-  "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp"
+  "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp,unit/test_profiler.cpp"
   "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
   "test_ops|unit|unit/test_ops.cpp,unit/test_nn_ops.cpp"
-  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp"
-  "test_gradcheck_self|gradcheck|unit/test_gradcheck_self.cpp"
+  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp,unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
   "test_nn_layers|gradcheck|unit/test_nn_layers.cpp"
   "test_threads|unit|unit/test_threads.cpp"
-  "test_profiler|unit|unit/test_profiler.cpp"
   "test_optim|unit|unit/test_optim.cpp,unit/test_schedule.cpp"
   "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
   "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
@@ -108,6 +113,8 @@ set(STRATA_TESTS
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
   "test_train|unit|unit/test_train_utils.cpp"
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
+  "test_attention|unit|unit/test_attention.cpp"
+  "test_attention_gradcheck|gradcheck|unit/test_attention_gradcheck.cpp"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
