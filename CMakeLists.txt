@@ -44,6 +44,7 @@ set(STRATA_INSTALL_CMAKEDIR "${CMAKE_INSTALL_DATADIR}/cmake/strata" CACHE STRING
 # ---------------------------------------------------------------- core target
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(nlohmann_json 3 CONFIG REQUIRED)  # safetensors headers (io/)
 
 add_library(strata INTERFACE)
 add_library(strata::strata ALIAS strata)
@@ -52,7 +53,7 @@ target_compile_features(strata INTERFACE cxx_std_20)
 target_include_directories(strata INTERFACE
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(strata INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
+target_link_libraries(strata INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)
 if(STRATA_PORTABLE)
   target_compile_definitions(strata INTERFACE STRATA_PORTABLE=1)
 endif()

@@ -8,11 +8,8 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
-#include <strata/io/checkpoint.hpp>
-#include <strata/optim.hpp>
 #include <strata/strata.hpp>
-#include <strata/train/resume.hpp>
-#include <strata/train/signals.hpp>
+#include <strata/train.hpp>
 #include <thread>
 
 using namespace strata;

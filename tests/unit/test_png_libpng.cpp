@@ -4,6 +4,7 @@
 #include <png.h>
 
 #include <strata/strata.hpp>
+#include <strata/train.hpp>
 
 #include <cstdint>
 #include <filesystem>

@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 #include <strata/strata.hpp>
+#include <strata/train.hpp>
 
 #include <algorithm>
 #include <atomic>

@@ -1,0 +1,12 @@
+#pragma once
+// Training-run utilities: data loader, progress bar, metrics logs, plots and
+// image grids, resumable run state and graceful stop on SIGINT/SIGTERM. Not
+// in strata.hpp (threads, files, signals); includes io.hpp.
+#include "io.hpp"
+#include "train/image.hpp"
+#include "train/loader.hpp"
+#include "train/metrics.hpp"
+#include "train/plot.hpp"
+#include "train/progress.hpp"
+#include "train/resume.hpp"
+#include "train/signals.hpp"
