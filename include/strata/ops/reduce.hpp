@@ -252,49 +252,45 @@ std::pair<Tensor<T>, Shape> rows_along(const Tensor<T>& x, int axis, bool keepdi
 }
 }  // namespace detail
 
-// Index of the largest value along axis (the first one on ties); no gradient.
-template <class T>
-Tensor<int64_t> argmax(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
-  int a = wrap_axis(axis, x.ndim(), "argmax");
-  check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, "argmax: cannot reduce an empty axis of shape ", x.shape());
-  auto rows_shape = detail::rows_along(x, a, keepdim);  // no structured binding: clang 14 cannot capture one
+namespace detail {
+// out[r] = f(row r of x along axis, n, scratch) for every other position; no gradient.
+template <class R, class T, class F>
+Tensor<R> reduce_rows(const Tensor<T>& x, int64_t axis, bool keepdim, const char* op, F f) {
+  int a = wrap_axis(axis, x.ndim(), op);
+  check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, op, ": cannot reduce an empty axis of shape ", x.shape());
+  auto rows_shape = rows_along(x, a, keepdim);  // no structured binding: clang 14 cannot capture one
   const Tensor<T>& rows = rows_shape.first;
-  const Shape& shape = rows_shape.second;
   int64_t n = x.shape()[a];
-  Tensor<int64_t> out(shape);
+  Tensor<R> out(rows_shape.second);
   parallel_for(out.numel(), std::max<int64_t>(1, kParallelThreshold / n), [&](int64_t lo, int64_t hi) {
-    for (int64_t r = lo; r < hi; ++r) {
-      const T* q = rows.data() + r * n;
-      int64_t best = 0;
-      for (int64_t j = 1; j < n; ++j)
-        if (q[j] > q[best] || (q[j] != q[j] && q[best] == q[best])) best = j;
-      out.data()[r] = best;
-    }
+    std::vector<T> scratch;
+    for (int64_t r = lo; r < hi; ++r) out.data()[r] = f(rows.data() + r * n, n, scratch);
   });
   return out;
+}
+}  // namespace detail
+
+// Index of the largest value along axis (the first one on ties, NaN wins); no gradient.
+template <class T>
+Tensor<int64_t> argmax(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
+  return detail::reduce_rows<int64_t>(x, axis, keepdim, "argmax", [](const T* q, int64_t n, std::vector<T>&) {
+    int64_t best = 0;
+    for (int64_t j = 1; j < n; ++j)
+      if (q[j] > q[best] || (q[j] != q[j] && q[best] == q[best])) best = j;
+    return best;
+  });
 }
 
 // Median along axis; for an even count the lower of the two middle values,
 // as PyTorch does. No gradient.
 template <class T>
 Tensor<T> median(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
-  int a = wrap_axis(axis, x.ndim(), "median");
-  check<ShapeError>(x.ndim() > 0 && x.shape()[a] > 0, "median: cannot reduce an empty axis of shape ", x.shape());
-  auto rows_shape = detail::rows_along(x, a, keepdim);  // no structured binding: clang 14 cannot capture one
-  const Tensor<T>& rows = rows_shape.first;
-  const Shape& shape = rows_shape.second;
-  int64_t n = x.shape()[a];
-  Tensor<T> out(shape);
-  parallel_for(out.numel(), std::max<int64_t>(1, kParallelThreshold / n), [&](int64_t lo, int64_t hi) {
-    std::vector<T> buf(static_cast<std::size_t>(n));
-    for (int64_t r = lo; r < hi; ++r) {
-      std::copy(rows.data() + r * n, rows.data() + (r + 1) * n, buf.begin());
-      auto mid = buf.begin() + (n - 1) / 2;
-      std::nth_element(buf.begin(), mid, buf.end());
-      out.data()[r] = *mid;
-    }
+  return detail::reduce_rows<T>(x, axis, keepdim, "median", [](const T* q, int64_t n, std::vector<T>& buf) {
+    buf.assign(q, q + n);
+    auto mid = buf.begin() + (n - 1) / 2;
+    std::nth_element(buf.begin(), mid, buf.end());
+    return *mid;
   });
-  return out;
 }
 
 // x reduced (summed) to `shape`, which x's shape broadcasts from: the

@@ -1,0 +1,364 @@
+#pragma once
+// Shared by the benchmarks: the machine's measured limits (FMA peak and a
+// STREAM-like triad bandwidth), so every result can be read as a fraction of
+// what this machine can do rather than as a bare number, and a main() that
+// records those limits in the JSON context.
+//
+// Both limits are measured, not taken from a data sheet: the machine is a
+// shared VM whose clock and neighbours we do not control.
+#include <benchmark/benchmark.h>
+#include <omp.h>
+
+#if defined(__FMA__) && defined(__AVX2__)
+#include <immintrin.h>
+#endif
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <memory>
+#include <string>
+
+namespace strata_bench {
+
+// Concatenation by appending: GCC 12 at -O3 gives a false -Wrestrict for
+// `"literal" + std::string&&` (GCC bug 105329).
+template <class... Parts>
+std::string cat(const Parts&... parts) {
+  std::string s;
+  (s += ... += parts);
+  return s;
+}
+
+inline double now_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+namespace detail {
+
+// Independent accumulators: more than FMA latency x FMA ports (5 x 2 on Zen,
+// 4 x 2 on Intel), so the loop is throughput-bound, not latency-bound.
+inline constexpr int kAccumulators = 12;
+inline constexpr int kLanes = 8;  // floats per 256-bit register
+
+// `iters` rounds of kAccumulators x kLanes fused multiply-adds (2 flops each);
+// returns a value derived from every accumulator so none is optimized away.
+inline float fma_kernel(int64_t iters, float mul, float add) {
+#if defined(__FMA__) && defined(__AVX2__)
+  // Named registers, not an array: at -O2 GCC keeps an array of __m256 in
+  // memory, and the store-to-load latency would hide the FMA throughput.
+  __m256 a0 = _mm256_set1_ps(0), a1 = _mm256_set1_ps(1), a2 = _mm256_set1_ps(2), a3 = _mm256_set1_ps(3);
+  __m256 a4 = _mm256_set1_ps(4), a5 = _mm256_set1_ps(5), a6 = _mm256_set1_ps(6), a7 = _mm256_set1_ps(7);
+  __m256 a8 = _mm256_set1_ps(8), a9 = _mm256_set1_ps(9), a10 = _mm256_set1_ps(10), a11 = _mm256_set1_ps(11);
+  static_assert(kAccumulators == 12, "fma_kernel: one named register per accumulator");
+  const __m256 b = _mm256_set1_ps(mul);
+  const __m256 c = _mm256_set1_ps(add);
+  for (int64_t i = 0; i < iters; ++i) {
+    a0 = _mm256_fmadd_ps(a0, b, c);
+    a1 = _mm256_fmadd_ps(a1, b, c);
+    a2 = _mm256_fmadd_ps(a2, b, c);
+    a3 = _mm256_fmadd_ps(a3, b, c);
+    a4 = _mm256_fmadd_ps(a4, b, c);
+    a5 = _mm256_fmadd_ps(a5, b, c);
+    a6 = _mm256_fmadd_ps(a6, b, c);
+    a7 = _mm256_fmadd_ps(a7, b, c);
+    a8 = _mm256_fmadd_ps(a8, b, c);
+    a9 = _mm256_fmadd_ps(a9, b, c);
+    a10 = _mm256_fmadd_ps(a10, b, c);
+    a11 = _mm256_fmadd_ps(a11, b, c);
+  }
+  __m256 s = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(a0, a1), _mm256_add_ps(a2, a3)),
+                           _mm256_add_ps(_mm256_add_ps(a4, a5), _mm256_add_ps(a6, a7)));
+  s = _mm256_add_ps(s, _mm256_add_ps(_mm256_add_ps(a8, a9), _mm256_add_ps(a10, a11)));
+  alignas(32) float out[kLanes];
+  _mm256_store_ps(out, s);
+  float r = 0;
+  for (float v : out) r += v;
+  return r;
+#else
+  // Portable fallback: the compiler vectorizes this as far as the target allows.
+  float acc[kAccumulators * kLanes];
+  for (int j = 0; j < kAccumulators * kLanes; ++j) acc[j] = static_cast<float>(j);
+  for (int64_t i = 0; i < iters; ++i) {
+#pragma GCC unroll 96
+    for (int j = 0; j < kAccumulators * kLanes; ++j) acc[j] = acc[j] * mul + add;
+  }
+  float r = 0;
+  for (float v : acc) r += v;
+  return r;
+#endif
+}
+
+inline constexpr double kFlopsPerIter = 2.0 * kAccumulators * kLanes;
+
+// GFLOP/s of `threads` threads each running `iters` rounds at once.
+inline double fma_run(int threads, int64_t iters) {
+  // mul < 1 keeps the accumulators bounded (they converge to add/(1-mul)), away from Inf and denormals.
+  volatile float mul = 0.999999f, add = 1e-3f;
+  float m = mul, a = add;
+  volatile float sink = 0;
+  double t0 = now_seconds();
+#pragma omp parallel num_threads(threads)
+  {
+    float r = fma_kernel(iters, m, a);
+#pragma omp critical
+    sink = sink + r;
+  }
+  double dt = now_seconds() - t0;
+  return kFlopsPerIter * static_cast<double>(iters) * threads / dt / 1e9;
+}
+
+}  // namespace detail
+
+// Measured FMA peak of `threads` threads (GFLOP/s, fp32). All threads run
+// the FMA loop at once for ~0.5 s, cut into ~1 ms runs that each thread
+// times on its own; each thread's best run counts and the peak is their sum.
+// Timing per thread, not across a barrier, matters on a shared machine: a
+// run that was not preempted is easy to find for one thread, but for two
+// threads at once it may not come for seconds. A peak is a best case by
+// definition. Cached per thread count.
+inline double fma_peak_gflops(int threads) {
+  static std::map<int, double> cache;
+  auto it = cache.find(threads);
+  if (it != cache.end()) return it->second;
+  detail::fma_run(threads, int64_t{1} << 20);  // warm-up: wake the cores, spin up the OpenMP pool
+  // Calibrate: iterations for ~1 ms on one thread (shorter than a scheduler
+  // time slice, so some runs fall between preemptions even on a busy machine).
+  int64_t iters = 1 << 10;
+  for (;;) {
+    double t0 = now_seconds();
+    detail::fma_run(1, iters);
+    double dt = now_seconds() - t0;
+    if (dt > 5e-4) {
+      iters = std::max<int64_t>(1, static_cast<int64_t>(static_cast<double>(iters) * 1e-3 / dt));
+      break;
+    }
+    iters *= 2;
+  }
+  volatile float vmul = 0.999999f, vadd = 1e-3f;
+  const float mul = vmul, add = vadd;
+  double total = 0;
+  volatile float sink = 0;
+  const double stop = now_seconds() + 0.5;
+#pragma omp parallel num_threads(threads)
+  {
+    double best = 0;
+    float r = 0;
+    do {
+      double t0 = now_seconds();
+      r += detail::fma_kernel(iters, mul, add);
+      double dt = now_seconds() - t0;
+      best = std::max(best, detail::kFlopsPerIter * static_cast<double>(iters) / dt / 1e9);
+    } while (now_seconds() < stop);
+#pragma omp critical
+    {
+      total += best;
+      sink = sink + r;
+    }
+  }
+  cache[threads] = total;
+  return total;
+}
+
+namespace detail {
+
+// Triad working set: three float arrays of 16 Mi elements (64 MiB each), 8x
+// an 8 MiB LLC, so nothing survives in cache between passes.
+inline constexpr int64_t kTriadElems = int64_t{16} << 20;
+
+struct FreeDeleter {
+  void operator()(float* p) const { std::free(p); }
+};
+using Buffer = std::unique_ptr<float[], FreeDeleter>;
+inline Buffer alloc_floats(int64_t n) {
+  void* p = nullptr;
+  if (posix_memalign(&p, 64, static_cast<std::size_t>(n) * sizeof(float)) != 0) std::abort();
+  return Buffer(static_cast<float*>(p));
+}
+
+}  // namespace detail
+
+// STREAM-like triad a[i] = b[i] + s*c[i] on `threads` threads (GB/s,
+// 1 GB = 1e9 B), counting 3 x 4 bytes per element as STREAM does: the
+// write-allocate read of `a` is not counted (strata's own ops pay it too, with
+// ordinary stores, so the ratio compares like with like). Best pass of >= 1 s;
+// the arrays are first touched by the same static schedule that runs the
+// triad, so pages sit where they are used. Cached per thread count.
+inline double triad_gbps(int threads) {
+  static std::map<int, double> cache;
+  auto it = cache.find(threads);
+  if (it != cache.end()) return it->second;
+  const int64_t n = detail::kTriadElems;
+  auto a = detail::alloc_floats(n), b = detail::alloc_floats(n), c = detail::alloc_floats(n);
+  float* pa = a.get();
+  float* pb = b.get();
+  float* pc = c.get();
+#pragma omp parallel for schedule(static) num_threads(threads)
+  for (int64_t i = 0; i < n; ++i) {
+    pa[i] = 0.0f;
+    pb[i] = 1.0f;
+    pc[i] = 2.0f;
+  }
+  volatile float vs = 3.0f;
+  const float s = vs;
+  double best = 0;
+  // At least 20 passes and 1 s: on a shared machine the best pass needs a
+  // quiet moment of the memory system, not only of our cores.
+  double start = now_seconds();
+  for (int r = 0; r < 20 || now_seconds() < start + 1.0; ++r) {
+    double t0 = now_seconds();
+    // simd: vectorized even at -O2, where GCC would not add the alias checks.
+#pragma omp parallel for simd schedule(static) num_threads(threads)
+    for (int64_t i = 0; i < n; ++i) pa[i] = pb[i] + s * pc[i];
+    double dt = now_seconds() - t0;
+    benchmark::DoNotOptimize(pa);
+    benchmark::ClobberMemory();
+    best = std::max(best, 3.0 * sizeof(float) * static_cast<double>(n) / dt / 1e9);
+  }
+  cache[threads] = best;
+  return best;
+}
+
+// Which limits a benchmark binary measures up front (and writes to the JSON
+// "context" as fma_peak_gflops_<n>t / triad_gbps_<n>t).
+struct Limits {
+  bool fma = false;
+  bool triad = false;
+};
+
+inline void measure_limits(Limits which) {
+  for (int t : {1, 2}) {
+    if (which.fma) {
+      double p = fma_peak_gflops(t);
+      benchmark::AddCustomContext(cat("fma_peak_gflops_", std::to_string(t), "t"), std::to_string(p));
+      std::fprintf(stderr, "strata_bench: measured FMA peak, %d thread(s): %.1f GFLOP/s\n", t, p);
+    }
+    if (which.triad) {
+      double g = triad_gbps(t);
+      benchmark::AddCustomContext(cat("triad_gbps_", std::to_string(t), "t"), std::to_string(g));
+      std::fprintf(stderr, "strata_bench: measured triad bandwidth, %d thread(s): %.1f GB/s\n", t, g);
+    }
+  }
+}
+
+// Benchmarks that re-measure the limits each repetition, so the report shows
+// their spread beside the results they normalize.
+inline void register_limit_benchmarks(Limits which) {
+  for (int t : {1, 2}) {
+    if (which.fma)
+      benchmark::RegisterBenchmark(cat("Machine/FmaPeak/threads:", std::to_string(t)).c_str(),
+                                   [t](benchmark::State& st) {
+                                     // The mean over the loop, preemptions included (unlike
+                                     // fma_peak_gflops, the best case): how far the machine's
+                                     // load pulls a result below the peak.
+                                     const int64_t iters = int64_t{1} << 20;
+                                     double secs = 0;
+                                     for (auto _ : st) {
+                                       double t0 = now_seconds();
+                                       detail::fma_run(t, iters);
+                                       secs += now_seconds() - t0;
+                                     }
+                                     st.counters["GFLOP/s"] = detail::kFlopsPerIter * static_cast<double>(iters) * t *
+                                                              static_cast<double>(st.iterations()) / secs / 1e9;
+                                   })
+          ->Iterations(32)
+          ->UseRealTime()
+          ->Unit(benchmark::kMillisecond);
+    if (which.triad)
+      benchmark::RegisterBenchmark(cat("Machine/Triad/threads:", std::to_string(t)).c_str(),
+                                   [t](benchmark::State& st) {
+                                     // A fresh measurement, not the cached one.
+                                     const int64_t n = detail::kTriadElems;
+                                     auto a = detail::alloc_floats(n), b = detail::alloc_floats(n),
+                                          c = detail::alloc_floats(n);
+                                     float* pa = a.get();
+                                     float* pb = b.get();
+                                     float* pc = c.get();
+#pragma omp parallel for schedule(static) num_threads(t)
+                                     for (int64_t i = 0; i < n; ++i) {
+                                       pa[i] = 0.0f;
+                                       pb[i] = 1.0f;
+                                       pc[i] = 2.0f;
+                                     }
+                                     double secs = 0;
+                                     int64_t passes = 0;
+                                     for (auto _ : st) {
+                                       double t0 = now_seconds();
+#pragma omp parallel for simd schedule(static) num_threads(t)
+                                       for (int64_t i = 0; i < n; ++i) pa[i] = pb[i] + 3.0f * pc[i];
+                                       secs += now_seconds() - t0;
+                                       ++passes;
+                                       benchmark::DoNotOptimize(pa);
+                                       benchmark::ClobberMemory();
+                                     }
+                                     st.counters["GB/s"] =
+                                         3.0 * sizeof(float) * static_cast<double>(n * passes) / secs / 1e9;
+                                   })
+          ->Iterations(10)
+          ->UseRealTime()
+          ->Unit(benchmark::kMillisecond);
+  }
+}
+
+// Times the body of a benchmark loop with a steady clock, so rate counters
+// are computed from wall time (OpenMP work runs on threads the CPU-time clock
+// of the main thread does not see).
+class WallTimer {
+ public:
+  void start() { t0_ = now_seconds(); }
+  void stop() { total_ += now_seconds() - t0_; }
+  double seconds() const { return total_; }
+
+ private:
+  double t0_ = 0, total_ = 0;
+};
+
+// Sets GFLOP/s and, when `peak` > 0, pct_peak from flops done per iteration.
+inline void set_flops(benchmark::State& st, double flops_per_iter, double seconds, double peak) {
+  double g = flops_per_iter * static_cast<double>(st.iterations()) / seconds / 1e9;
+  st.counters["GFLOP/s"] = g;
+  if (peak > 0) st.counters["pct_peak"] = 100.0 * g / peak;
+}
+
+// Sets GB/s and, when `triad` > 0, pct_of_triad from bytes moved per iteration.
+inline void set_bytes(benchmark::State& st, double bytes_per_iter, double seconds, double triad) {
+  double g = bytes_per_iter * static_cast<double>(st.iterations()) / seconds / 1e9;
+  st.counters["GB/s"] = g;
+  if (triad > 0) st.counters["pct_of_triad"] = 100.0 * g / triad;
+}
+
+}  // namespace strata_bench
+
+namespace strata_bench {
+
+// The autograd-overhead chain, written once for every library so the peers
+// run the identical op sequence: n ops alternating y + c and y * c. With c a
+// constant tensor of -1 both passes stay bounded: the forward cycles through
+// y -> 1 - y -> -y -> y ... and every backward factor is -1, so neither
+// overflows nor decays into denormals (which would time the FPU's slow path).
+inline constexpr int kChainOps = 1000;
+template <class T, class Add, class Mul>
+T op_chain(T y, const T& c, int n, Add add, Mul mul) {
+  for (int i = 0; i < n; ++i) y = (i % 2 == 0) ? add(y, c) : mul(y, c);
+  return y;
+}
+
+}  // namespace strata_bench
+
+// main() for a benchmark binary: measures the requested limits first (before
+// any benchmark, so none of them is disturbed), registers the Machine/*
+// benchmarks, then runs.
+#define STRATA_BENCH_MAIN(...)                                      \
+  int main(int argc, char** argv) {                                 \
+    ::benchmark::Initialize(&argc, argv);                           \
+    if (::benchmark::ReportUnrecognizedArguments(argc, argv)) return 1; \
+    ::strata_bench::Limits limits{__VA_ARGS__};                     \
+    ::strata_bench::measure_limits(limits);                         \
+    ::strata_bench::register_limit_benchmarks(limits);              \
+    ::benchmark::RunSpecifiedBenchmarks();                          \
+    ::benchmark::Shutdown();                                        \
+    return 0;                                                       \
+  }

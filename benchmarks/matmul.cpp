@@ -1,0 +1,125 @@
+// fp32 matrix products: strata::matmul against the GEMM kernel it dispatches
+// to (strata::detail::gemm, called directly on preallocated buffers), at
+// square sizes and two attention-like shapes, on 1 and 2 threads. GFLOP/s and
+// pct_peak (percent of the FMA peak measured by this binary for the same
+// thread count). The overhead of strata::matmul over the kernel (tensor
+// checks, dispatch, output allocation) is measured by MatmulOverGemm, which
+// alternates the two calls in one loop so a load change hits both alike.
+#include <strata/strata.hpp>
+
+#include <algorithm>
+#include <string>
+#include <vector>
+
+#include "bench_common.hpp"
+
+namespace {
+
+using strata::Tensor;
+
+struct Shape3 {
+  int64_t m, k, n;  // [m x k] . [k x n]
+};
+
+double flops(const Shape3& s) { return 2.0 * static_cast<double>(s.m) * static_cast<double>(s.n) * static_cast<double>(s.k); }
+
+void bm_matmul(benchmark::State& st, Shape3 s, int threads) {
+  strata::set_num_threads(threads);
+  strata::Generator gen(1);
+  Tensor<float> a = strata::randn<float>({s.m, s.k}, gen);
+  Tensor<float> b = strata::randn<float>({s.k, s.n}, gen);
+  { Tensor<float> warm = strata::matmul(a, b); }  // leaves the output block in the allocator's cache
+  strata_bench::WallTimer timer;
+  for (auto _ : st) {
+    timer.start();
+    Tensor<float> c = strata::matmul(a, b);
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+    timer.stop();
+  }
+  strata_bench::set_flops(st, flops(s), timer.seconds(), strata_bench::fma_peak_gflops(threads));
+}
+
+void bm_gemm(benchmark::State& st, Shape3 s, int threads) {
+  strata::set_num_threads(threads);
+  strata::Generator gen(1);
+  Tensor<float> a = strata::randn<float>({s.m, s.k}, gen);
+  Tensor<float> b = strata::randn<float>({s.k, s.n}, gen);
+  Tensor<float> c = strata::zeros<float>({s.m, s.n});  // touched once, reused every iteration
+  strata_bench::WallTimer timer;
+  for (auto _ : st) {
+    timer.start();
+    strata::detail::gemm<float>(false, false, s.m, s.n, s.k, 1.0f, a.data(), s.k, b.data(), s.n, 0.0f, c.data(),
+                                s.n);
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+    timer.stop();
+  }
+  strata_bench::set_flops(st, flops(s), timer.seconds(), strata_bench::fma_peak_gflops(threads));
+}
+
+// strata::matmul and the direct gemm call alternated within one loop, so
+// both see the same machine load: overhead_pct compares their fastest calls
+// (the estimate least disturbed by preemption), overhead_pct_median the
+// median of the per-pair ratios. Time per iteration is one pair.
+void bm_overhead(benchmark::State& st, Shape3 s, int threads) {
+  strata::set_num_threads(threads);
+  strata::Generator gen(1);
+  Tensor<float> a = strata::randn<float>({s.m, s.k}, gen);
+  Tensor<float> b = strata::randn<float>({s.k, s.n}, gen);
+  Tensor<float> c = strata::zeros<float>({s.m, s.n});
+  { Tensor<float> warm = strata::matmul(a, b); }
+  std::vector<double> ratios;
+  double best_matmul = 1e300, best_gemm = 1e300;
+  for (auto _ : st) {
+    double t0 = strata_bench::now_seconds();
+    {
+      Tensor<float> out = strata::matmul(a, b);
+      benchmark::DoNotOptimize(out.data());
+    }
+    double t1 = strata_bench::now_seconds();
+    strata::detail::gemm<float>(false, false, s.m, s.n, s.k, 1.0f, a.data(), s.k, b.data(), s.n, 0.0f, c.data(),
+                                s.n);
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+    double t2 = strata_bench::now_seconds();
+    best_matmul = std::min(best_matmul, t1 - t0);
+    best_gemm = std::min(best_gemm, t2 - t1);
+    ratios.push_back((t1 - t0) / (t2 - t1));
+  }
+  std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
+  st.counters["overhead_pct"] = 100.0 * (best_matmul / best_gemm - 1.0);
+  st.counters["overhead_pct_median"] = 100.0 * (ratios[ratios.size() / 2] - 1.0);
+}
+
+std::string shape_name(const Shape3& s) {
+  return strata_bench::cat(std::to_string(s.m), "x", std::to_string(s.k), "x", std::to_string(s.n));
+}
+
+// Registered in a loop so each (shape, threads) has Matmul then Gemm adjacent.
+const bool registered = [] {
+  std::vector<Shape3> shapes;
+  for (int64_t d : {64, 128, 256, 512, 1024, 2048}) shapes.push_back({d, d, d});
+  shapes.push_back({1024, 64, 1024});  // attention scores: Q[1024x64] . K^T[64x1024]
+  shapes.push_back({1024, 1024, 64});  // attention output: P[1024x1024] . V[1024x64]
+  for (const Shape3& s : shapes) {
+    for (int t : {1, 2}) {
+      std::string suffix = strata_bench::cat("/", shape_name(s), "/threads:", std::to_string(t));
+      benchmark::RegisterBenchmark(strata_bench::cat("Matmul", suffix).c_str(), bm_matmul, s, t)
+          ->UseRealTime()
+          ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("Gemm", suffix).c_str(), bm_gemm, s, t)
+          ->UseRealTime()
+          ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("MatmulOverGemm", suffix).c_str(), bm_overhead, s, t)
+          ->UseRealTime()
+          ->MinTime(1.0)
+          ->Unit(benchmark::kMicrosecond);
+    }
+  }
+  return true;
+}();
+
+}  // namespace
+
+STRATA_BENCH_MAIN(.fma = true)
