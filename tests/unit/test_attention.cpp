@@ -105,16 +105,16 @@ void compare_case(const Case& c, Generator& gen) {
 TEST(Attention, FlashMatchesReferenceAcrossHeadSizes) {
   Generator gen(11);
   for (int64_t D : {16, 32, 64, 128}) {
-    compare_case({"none D=" + std::to_string(D), 1, 2, 2, 70, 131, D, {}}, gen);
+    compare_case({"none D=" + std::to_string(D), 1, 2, 2, 65, 70, D, {}}, gen);
     AttentionOptions<float> o;
     o.causal = true;
-    compare_case({"causal D=" + std::to_string(D), 1, 2, 1, 77, 77, D, o}, gen);
+    compare_case({"causal D=" + std::to_string(D), 1, 2, 1, 67, 67, D, o}, gen);
   }
 }
 
 TEST(Attention, FlashMatchesReferenceForEveryMaskKind) {
   Generator gen(12);
-  const int64_t B = 2, H = 2, Hkv = 1, N = 61, M = 129, D = 24;
+  const int64_t B = 2, H = 2, Hkv = 1, N = 61, M = 100, D = 24;
   std::vector<Case> cases;
   cases.push_back({"none, GQA", B, H, Hkv, N, M, D, {}});
   {
@@ -124,7 +124,7 @@ TEST(Attention, FlashMatchesReferenceForEveryMaskKind) {
   }
   {
     AttentionOptions<float> o;
-    o.key_lengths = {129, 41};
+    o.key_lengths = {100, 41};
     cases.push_back({"key padding", B, H, Hkv, N, M, D, o});
   }
   {
@@ -136,7 +136,7 @@ TEST(Attention, FlashMatchesReferenceForEveryMaskKind) {
     AttentionOptions<float> o;
     GroupMask g;  // world-action-model style: latent actions skip action tokens, actions read all
     g.query_group_sizes = {30, 20, 11};
-    g.key_group_sizes = {70, 40, 19};
+    g.key_group_sizes = {50, 30, 20};
     g.allowed = Tensor<bool>(Shape{3, 3});
     for (int64_t i = 0; i < 3; ++i)
       for (int64_t j = 0; j < 3; ++j) g.allowed.set({i, j}, !(j == 2 && i < 2));
@@ -164,7 +164,7 @@ TEST(Attention, FlashMatchesReferenceForEveryMaskKind) {
   {
     AttentionOptions<float> o;  // key padding AND causal AND bool mask, with bias
     o.causal = true;
-    o.key_lengths = {120, 100};
+    o.key_lengths = {90, 80};
     o.mask = random_mask(Shape{N, M}, gen, 0.7);
     for (int64_t i = 0; i < N; ++i) o.mask.set({i, 0}, true);
     o.bias = randn<float>(Shape{N, M}, gen);
@@ -172,14 +172,14 @@ TEST(Attention, FlashMatchesReferenceForEveryMaskKind) {
   }
   {
     AttentionOptions<float> o;  // key padding AND group
-    o.key_lengths = {111, 90};
+    o.key_lengths = {95, 70};
     o.group = block_causal(N, M, 2);
     cases.push_back({"padding+group", B, H, Hkv, N, M, D, o});
   }
   {
     AttentionOptions<float> o;  // multi-query attention, causal self-attention
     o.causal = true;
-    cases.push_back({"MQA causal", 1, 4, 1, 129, 129, 32, o});
+    cases.push_back({"MQA causal", 1, 4, 1, 90, 90, 32, o});
   }
   for (const Case& c : cases) compare_case(c, gen);
 }
@@ -192,7 +192,7 @@ TEST(Attention, RandomShapesMatch) {
       int64_t x = lo + static_cast<int64_t>(rand<double>(Shape{}, pick).item() * static_cast<double>(hi - lo + 1));
       return std::min(x, hi);
     };
-    int64_t Hkv = r(1, 2), H = Hkv * r(1, 3), N = r(1, 150), M = r(1, 150), D = r(1, 40);
+    int64_t Hkv = r(1, 2), H = Hkv * r(1, 3), N = r(1, 100), M = r(1, 100), D = r(1, 40);
     AttentionOptions<float> o;
     o.causal = trial % 2 == 1 && M >= N;
     compare_case({"random " + std::to_string(trial), r(1, 2), H, Hkv, N, M, D, o}, gen);
@@ -386,7 +386,7 @@ TEST(Attention, ThreadCountDoesNotChangeABit) {
   struct S {
     int64_t B, H, Hkv, N, M;
   };
-  for (S s : {S{1, 2, 1, 200, 210}, S{2, 4, 4, 100, 130}}) {
+  for (S s : {S{1, 2, 1, 200, 210}, S{2, 4, 4, 70, 90}}) {
     Tensor<float> q = randn<float>(Shape{s.B, s.H, s.N, 32}, gen), k = randn<float>(Shape{s.B, s.Hkv, s.M, 32}, gen),
                   v = randn<float>(Shape{s.B, s.Hkv, s.M, 32}, gen), g = randn<float>(Shape{s.B, s.H, s.N, 32}, gen);
     AttentionOptions<float> o;

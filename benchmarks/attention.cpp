@@ -1,0 +1,118 @@
+// fp32 scaled_dot_product_attention, B=1, H=8, N=M in {128..4096}, D in
+// {32, 64, 128}, masks none / causal / group (block-causal over 8 frames),
+// forward and forward+backward, reference (N <= 2048) vs flash, 2 threads.
+//
+// GFLOP/s counts the dense work whatever the mask: 4·N·M·D per head forward,
+// backward 2.5x that (forward+backward = 3.5x), so a mask that lets flash skip
+// tiles shows up as a higher rate. tile_fraction is the share of tiles flash
+// computed, and GFLOP/s_computed the rate over the work actually done.
+// pct_peak is GFLOP/s over the 2-thread FMA peak measured by this binary.
+// extra_MiB is the peak of tensor memory one call allocates beyond its
+// inputs (output, saved tensors, gradients, scratch): O(N) for flash,
+// O(N²) for reference.
+#include <strata/strata.hpp>
+
+#include <string>
+#include <vector>
+
+#include "bench_common.hpp"
+
+namespace {
+
+using strata::Tensor;
+
+enum class Mask { none, causal, group };
+const char* mask_name(Mask m) { return m == Mask::none ? "none" : m == Mask::causal ? "causal" : "group"; }
+
+constexpr int kThreads = 2;
+constexpr int64_t kB = 1, kH = 8;
+
+strata::AttentionOptions<float> options(Mask m, int64_t n, strata::AttentionImpl impl) {
+  strata::AttentionOptions<float> o;
+  o.impl = impl;
+  if (m == Mask::causal) o.causal = true;
+  if (m == Mask::group) {
+    const int64_t frames = 8;
+    strata::GroupMask g;
+    g.query_group_sizes.assign(frames, n / frames);
+    g.key_group_sizes.assign(frames, n / frames);
+    g.allowed = Tensor<bool>(strata::Shape{frames, frames});
+    for (int64_t i = 0; i < frames; ++i)
+      for (int64_t j = 0; j < frames; ++j) g.allowed.set({i, j}, j <= i);
+    o.group = g;
+  }
+  return o;
+}
+
+void bm_attention(benchmark::State& st, strata::AttentionImpl impl, Mask mask, bool backward, int64_t n, int64_t d) {
+  strata::set_num_threads(kThreads);
+  strata::Generator gen(1);
+  Tensor<float> q = strata::randn<float>({kB, kH, n, d}, gen);
+  Tensor<float> k = strata::randn<float>({kB, kH, n, d}, gen);
+  Tensor<float> v = strata::randn<float>({kB, kH, n, d}, gen);
+  Tensor<float> g = strata::randn<float>({kB, kH, n, d}, gen);
+  if (backward) {
+    q.requires_grad_();
+    k.requires_grad_();
+    v.requires_grad_();
+  }
+  strata::AttentionOptions<float> opt = options(mask, n, impl);
+  strata::AttentionStats stats;
+  auto once = [&] {
+    Tensor<float> out = strata::scaled_dot_product_attention(q, k, v, opt, &stats);
+    if (backward) {
+      out.backward(g);
+      q.zero_grad();
+      k.zero_grad();
+      v.zero_grad();
+    }
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  };
+  // Warm-up (the allocator's cache then holds every block), measuring the
+  // peak of tensor memory the call needs beyond its inputs.
+  strata::reset_peak_memory();
+  std::size_t base = strata::memory_stats().current_bytes;
+  once();
+  double extra_mib = static_cast<double>(strata::memory_stats().peak_bytes - base) / (1024.0 * 1024.0);
+  strata_bench::WallTimer timer;
+  for (auto _ : st) {
+    timer.start();
+    once();
+    timer.stop();
+  }
+  double fwd = 4.0 * static_cast<double>(kB * kH) * static_cast<double>(n) * static_cast<double>(n) *
+               static_cast<double>(d);
+  double flops = backward ? 3.5 * fwd : fwd;
+  strata_bench::set_flops(st, flops, timer.seconds(), strata_bench::fma_peak_gflops(kThreads));
+  st.counters["extra_MiB"] = extra_mib;
+  if (stats.ran == strata::AttentionImpl::flash && stats.tiles_computed > 0) {
+    double frac = static_cast<double>(stats.tiles_computed) /
+                  static_cast<double>(stats.tiles_computed + stats.tiles_skipped);
+    st.counters["tile_fraction"] = frac;
+    st.counters["GFLOP/s_computed"] = st.counters["GFLOP/s"] * frac;
+  }
+}
+
+int register_all() {
+  for (strata::AttentionImpl impl : {strata::AttentionImpl::flash, strata::AttentionImpl::reference})
+    for (bool bwd : {false, true})
+      for (Mask mask : {Mask::none, Mask::causal, Mask::group})
+        for (int64_t d : {32, 64, 128})
+          for (int64_t n : {128, 256, 512, 1024, 2048, 4096}) {
+            if (impl == strata::AttentionImpl::reference && n > 2048) continue;
+            std::string name = std::string("Attention/") + strata::attention_impl_name(impl) + "/" +
+                               (bwd ? "fwd_bwd" : "fwd") + "/" + mask_name(mask) + "/N:" + std::to_string(n) +
+                               "/D:" + std::to_string(d);
+            benchmark::RegisterBenchmark(name.c_str(),
+                                         [=](benchmark::State& st) { bm_attention(st, impl, mask, bwd, n, d); })
+                ->UseRealTime()
+                ->Unit(benchmark::kMillisecond);
+          }
+  return 0;
+}
+const int registered = register_all();
+
+}  // namespace
+
+STRATA_BENCH_MAIN(true, false)
