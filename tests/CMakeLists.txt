@@ -2,6 +2,9 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+set(STRATA_TEST_OPT_FLAGS "$<$<CONFIG:Release>:-O1>" CACHE STRING
+    "Extra compile options of the test executables (default: -O1 in Release builds)")
+
 # The executables of the `unit` label: the sanitizer and portable CI passes
 # build only these.
 add_custom_target(strata_unit_tests)
@@ -52,6 +55,12 @@ function(strata_add_test name)
   endif()
 
   add_executable(${name} ${_present})
+  # Test code is compiled at -O1 (the library's templates are instantiated in
+  # every test file, and CI builds them three times on two cores); it still
+  # exercises optimized code paths, and -O1 keeps the run times small.
+  if(STRATA_TEST_OPT_FLAGS)
+    target_compile_options(${name} PRIVATE ${STRATA_TEST_OPT_FLAGS})
+  endif()
   if("unit" IN_LIST arg_LABELS)
     add_dependencies(strata_unit_tests ${name})
   endif()
@@ -161,7 +170,7 @@ set(_strata_consumer_args
 
 add_test(NAME consumer_subdir
   COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
-          -DMODE=subdir -DBUILD_TYPE=$<CONFIG>
+          -DMODE=subdir -DBUILD_TYPE=Debug
           -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdir
           -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
 set(_strata_integration_tests consumer_subdir)
@@ -169,7 +178,7 @@ set(_strata_integration_tests consumer_subdir)
 if(STRATA_INSTALL)
   add_test(NAME consumer_package
     COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
-            -DMODE=package -DBUILD_TYPE=$<CONFIG>
+            -DMODE=package -DBUILD_TYPE=Debug
             -DINSTALL_PREFIX=${PROJECT_BINARY_DIR}/consumer-install
             -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-package
             -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)

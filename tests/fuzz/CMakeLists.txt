@@ -21,6 +21,7 @@ foreach(_parser IN ITEMS safetensors npy)
   add_executable(fuzz_replay_${_parser} fuzz_${_parser}.cpp replay_main.cpp)
   strata_target_options(fuzz_replay_${_parser})
   add_dependencies(strata_unit_tests fuzz_replay_${_parser})
+  target_compile_options(fuzz_replay_${_parser} PRIVATE ${STRATA_TEST_OPT_FLAGS})
   add_test(NAME fuzz_replay_${_parser}
            COMMAND fuzz_replay_${_parser} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${_parser})
   set_tests_properties(fuzz_replay_${_parser} PROPERTIES
