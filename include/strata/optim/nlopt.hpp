@@ -94,9 +94,11 @@ inline std::string nlopt_reason(nlopt::result code) {
 
 // Parses "LD_LBFGS" etc. (NLopt's own names).
 inline nlopt::algorithm nlopt_algorithm_from_name(const std::string& name) {
-  nlopt_algorithm a = nlopt_algorithm_from_string(name.c_str());
-  check<ValueError>(static_cast<int>(a) >= 0, "nlopt: unknown algorithm '", name, "'");
-  return static_cast<nlopt::algorithm>(a);
+  // Not nlopt_algorithm_from_string: it returns -1 in the enum for an unknown
+  // name, a value the enum cannot hold (undefined behaviour).
+  for (int i = 0; i < NLOPT_NUM_ALGORITHMS; ++i)
+    if (name == nlopt_algorithm_to_string(static_cast<nlopt_algorithm>(i))) return static_cast<nlopt::algorithm>(i);
+  throw ValueError("nlopt: unknown algorithm '" + name + "'");
 }
 
 namespace detail {
