@@ -113,22 +113,6 @@ inline void gemm_rows(int64_t c, int64_t k, const float* a, int64_t lda, const f
   for (; j < c; j += 16) mk16m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, static_cast<int>(std::min<int64_t>(16, c - j)));
 }
 
-template <bool TA>
-inline void gemm_tile_f32(int64_t r, int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb,
-                          float* cm, int64_t ldc, bool accumulate) {
-  // Row block i starts at A row i: a + i·lda, or with TA column i: a + i.
-  auto at = [&](int64_t i) { return TA ? a + i : a + i * lda; };
-  int64_t i = 0;
-  for (; i + 6 <= r; i += 6) gemm_rows<6, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate);
-  switch (r - i) {
-    case 5: gemm_rows<5, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 4: gemm_rows<4, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 3: gemm_rows<3, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 2: gemm_rows<2, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 1: gemm_rows<1, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    default: break;
-  }
-}
 
 // 2^x on 16 lanes: 2^n · p(f), n = round(x), |f| <= 1/2, p of degree 6
 // (relative error ~2e-7). x <= -127, -inf and NaN give exactly 0: n = -127
@@ -246,22 +230,6 @@ inline void gemm_rows(int64_t c, int64_t k, const float* a, int64_t lda, const f
   for (; j < c; j += 8) mk8m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, static_cast<int>(std::min<int64_t>(8, c - j)));
 }
 
-template <bool TA>
-inline void gemm_tile_f32(int64_t r, int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb,
-                          float* cm, int64_t ldc, bool accumulate) {
-  // Row block i starts at A row i: a + i·lda, or with TA column i: a + i.
-  auto at = [&](int64_t i) { return TA ? a + i : a + i * lda; };
-  int64_t i = 0;
-  for (; i + 6 <= r; i += 6) gemm_rows<6, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate);
-  switch (r - i) {
-    case 5: gemm_rows<5, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 4: gemm_rows<4, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 3: gemm_rows<3, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 2: gemm_rows<2, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 1: gemm_rows<1, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    default: break;
-  }
-}
 
 // 2^x on 8 lanes, as exp2_512.
 inline __m256 exp2_256(__m256 x) {
@@ -309,6 +277,26 @@ inline float exp_shift_f32(float* x, int64_t n, float m) {
   return sum;
 }
 
+#endif
+
+#if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
+// C[r,c] (+)= op(A)·B in blocks of 6 rows, each through the ISA's gemm_rows.
+template <bool TA>
+inline void gemm_tile_f32(int64_t r, int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb,
+                          float* cm, int64_t ldc, bool accumulate) {
+  // Row block i starts at A row i: a + i·lda, or with TA column i: a + i.
+  auto at = [&](int64_t i) { return TA ? a + i : a + i * lda; };
+  int64_t i = 0;
+  for (; i + 6 <= r; i += 6) gemm_rows<6, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate);
+  switch (r - i) {
+    case 5: gemm_rows<5, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
+    case 4: gemm_rows<4, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
+    case 3: gemm_rows<3, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
+    case 2: gemm_rows<2, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
+    case 1: gemm_rows<1, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
+    default: break;
+  }
+}
 #endif
 
 // C[r×c] (+)= A[r×k]·B[k×c]
