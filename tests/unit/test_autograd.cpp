@@ -11,6 +11,8 @@
 
 #include <strata/strata.hpp>
 
+#include "autograd_helpers.hpp"
+
 using strata::Tensor;
 
 namespace {
@@ -39,14 +41,7 @@ std::string error_of(F f) {
 
 bool contains(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }
 
-TD cube(const TD& x, bool double_differentiable = true) {
-  return strata::autograd::custom_function<double>(
-      "cube", {x}, [](const auto& in) { return in[0] * in[0] * in[0]; },
-      [](const auto& in, const auto& /*out*/, const auto& g) {
-        return strata::autograd::Grads<double>{g * in[0] * in[0] * 3.0};
-      },
-      {.double_differentiable = double_differentiable});
-}
+using strata_test::cube;
 
 }  // namespace
 

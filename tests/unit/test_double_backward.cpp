@@ -10,6 +10,8 @@
 #include <vector>
 
 #include <strata/strata.hpp>
+
+#include "autograd_helpers.hpp"
 #if __has_include(<strata/ops/linalg.hpp>)
 #include <strata/ops/linalg.hpp>
 #define STRATA_TEST_HAVE_MATMUL 1
@@ -94,14 +96,7 @@ std::string error_of(F f) {
   return "";
 }
 
-TD cube(const TD& x, bool double_differentiable) {
-  return strata::autograd::custom_function<double>(
-      "cube", {x}, [](const auto& in) { return in[0] * in[0] * in[0]; },
-      [](const auto& in, const auto& /*out*/, const auto& g) {
-        return strata::autograd::Grads<double>{g * in[0] * in[0] * 3.0};
-      },
-      {.double_differentiable = double_differentiable});
-}
+using strata_test::cube;
 
 }  // namespace
 

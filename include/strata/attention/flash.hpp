@@ -101,6 +101,24 @@ struct FlashArgs {
   Strides bias_st;
 };
 
+// The kernel arguments shared by the forward and backward passes.
+template <class T>
+FlashArgs<T> flash_args(const MaskPlan& plan, double scale, const T* q, const T* k, const T* v, const T* kt,
+                        const Tensor<T>& bias, const Shape& scores_shape) {
+  FlashArgs<T> a;
+  a.plan = &plan;
+  a.scale = static_cast<T>(scale);
+  a.q = q;
+  a.k = k;
+  a.v = v;
+  a.kt = kt;
+  if (bias.defined()) {
+    a.bias = bias.data();
+    a.bias_st = broadcast_strides(bias.shape(), bias.strides(), scores_shape);
+  }
+  return a;
+}
+
 // Scores of one tile (base 2), in place in s [nr × kTileK], already scaled:
 // add log2(e)·bias, set masked entries and the padding columns past nc to -inf.
 template <class T>
@@ -308,17 +326,8 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
   std::vector<int64_t> computed(static_cast<std::size_t>(d.B * d.H * nqt), 0), skipped(computed.size(), 0);
   if (out.numel() > 0) {
     Tensor<T> kt = pack_transposed_tiles<T>({{kc.data(), static_cast<T>(scale * kLog2e)}}, d.B * d.Hkv, d.M, d.D)[0];
-    FlashArgs<T> a;
-    a.plan = &plan;
-    a.scale = static_cast<T>(scale);
-    a.q = qc.data();
-    a.k = kc.data();
-    a.v = vc.data();
-    a.kt = kt.data();
-    if (opt.bias.defined()) {
-      a.bias = opt.bias.data();
-      a.bias_st = broadcast_strides(opt.bias.shape(), opt.bias.strides(), Shape{d.B, d.H, d.N, d.M});
-    }
+    FlashArgs<T> a =
+        flash_args<T>(plan, scale, qc.data(), kc.data(), vc.data(), kt.data(), opt.bias, Shape{d.B, d.H, d.N, d.M});
     flash_forward_kernel(a, out.data(), lse.data(), computed.data(), skipped.data());
   }
   if (stats) {
@@ -349,17 +358,8 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
             {{kc.data(), static_cast<T>(scale * kLog2e)}, {vc.data(), T(1)}}, d.B * d.Hkv, d.M, d.D);
         const Tensor<T>& kt = packed[0];
         const Tensor<T>& vt = packed[1];
-        FlashArgs<T> a;
-        a.plan = &plan;
-        a.scale = static_cast<T>(scale);
-        a.q = qc.data();
-        a.k = kc.data();
-        a.v = vc.data();
-        a.kt = kt.data();
-        if (bias.defined()) {
-          a.bias = bias.data();
-          a.bias_st = broadcast_strides(bias.shape(), bias.strides(), Shape{d.B, d.H, d.N, d.M});
-        }
+        FlashArgs<T> a =
+            flash_args<T>(plan, scale, qc.data(), kc.data(), vc.data(), kt.data(), bias, Shape{d.B, d.H, d.N, d.M});
         bool want_db = bias.defined() && need[3];
         FlashGrads<T> r = flash_backward_kernel(a, vt.data(), o.data(), gc.data(), lse.data(), want_db);
         Tensor<T> db = want_db ? sum_to(r.dbias, bias.shape()) : Tensor<T>();

@@ -1,0 +1,18 @@
+#pragma once
+// Test helpers shared by the autograd test files.
+#include <strata/strata.hpp>
+
+namespace strata_test {
+
+// x³ as a custom autograd function; double_differentiable = false marks its
+// backward as a raw kernel.
+inline strata::Tensor<double> cube(const strata::Tensor<double>& x, bool double_differentiable = true) {
+  return strata::autograd::custom_function<double>(
+      "cube", {x}, [](const auto& in) { return in[0] * in[0] * in[0]; },
+      [](const auto& in, const auto& /*out*/, const auto& g) {
+        return strata::autograd::Grads<double>{g * in[0] * in[0] * 3.0};
+      },
+      {.double_differentiable = double_differentiable});
+}
+
+}  // namespace strata_test
