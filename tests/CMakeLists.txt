@@ -113,7 +113,7 @@ set(STRATA_TESTS
   "test_ops|unit|unit/test_ops.cpp,unit/test_nn_ops.cpp"
   "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp,unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
-  "test_nn_layers|gradcheck|unit/test_nn_layers.cpp"
+  "test_nn_layers|gradcheck|unit/test_nn_layers.cpp,unit/test_nn_blocks.cpp"
   "test_threads|unit|unit/test_threads.cpp"
   "test_optim|unit|unit/test_optim.cpp,unit/test_schedule.cpp"
   "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
