@@ -104,6 +104,11 @@ if(PROJECT_IS_TOP_LEVEL OR STRATA_BUILD_TESTS OR STRATA_BUILD_EXAMPLES OR STRATA
 endif()
 
 # ---------------------------------------------------------------- subdirectories
+# The GeoLAM example library (geolam::common, geolam::video) comes first: the
+# example programs and their tests (in tests/) both link it.
+if((STRATA_BUILD_EXAMPLES OR STRATA_BUILD_TESTS) AND EXISTS "${PROJECT_SOURCE_DIR}/examples/geolam/geolam.cmake")
+  include("${PROJECT_SOURCE_DIR}/examples/geolam/geolam.cmake")
+endif()
 if(STRATA_BUILD_TESTS)
   include(CTest)
   enable_testing()

@@ -124,12 +124,21 @@ set(STRATA_TESTS
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
   "test_attention|unit|unit/test_attention.cpp"
   "test_attention_gradcheck|gradcheck|unit/test_attention_gradcheck.cpp"
+  "test_gemm|unit|unit/test_gemm.cpp"
+  "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
+  # GeoLAM example code (examples/geolam/, linked as geolam::common)
+  "test_geolam_world|unit|geolam/test_world.cpp,geolam/test_render.cpp|geolam::common"
+  "test_geolam_robot|unit|geolam/test_robot.cpp,geolam/test_dataset.cpp|geolam::common"
+  "test_geolam_teacher|unit|geolam/test_teacher.cpp|geolam::common"
+  "test_geolam_tokenizer|unit|geolam/test_tokenizer.cpp|geolam::common,strata::sparse"
+  "test_geolam_video|unit|geolam/test_video.cpp|geolam::video"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
 # the first configure is picked up by the next build.
 file(GLOB _strata_unit_sources CONFIGURE_DEPENDS
-     RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp")
+     RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp"
+     "${CMAKE_CURRENT_SOURCE_DIR}/geolam/*.cpp")
 
 foreach(_entry IN LISTS STRATA_TESTS)
   string(REPLACE "|" ";" _fields "${_entry}")

@@ -15,6 +15,14 @@
 
 #include "../core/isa.hpp"
 
+// GCC 12 reports -Wmaybe-uninitialized inside its own AVX-512 intrinsics
+// (the `__Y = __Y` of _mm512_undefined_ps, GCC bug 105593, fixed in GCC 13)
+// wherever they are inlined; the warning is about GCC's headers, not ours.
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ < 13
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#define STRATA_TILE_KERNELS_DIAG_PUSHED 1
+#endif
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
 #include <immintrin.h>
 #endif
@@ -337,3 +345,8 @@ inline T exp_shift(T* x, int64_t n, T m) {
 }
 
 }  // namespace strata::detail::attn
+
+#if defined(STRATA_TILE_KERNELS_DIAG_PUSHED)
+#pragma GCC diagnostic pop
+#undef STRATA_TILE_KERNELS_DIAG_PUSHED
+#endif
