@@ -8,6 +8,9 @@ set(STRATA_TEST_OPT_FLAGS "$<$<CONFIG:Release>:-O1>" CACHE STRING
 # The executables of the `unit` label: the sanitizer and portable CI passes
 # build only these.
 add_custom_target(strata_unit_tests)
+# The executables of the `simd` label (code with ISA-specific paths: GEMM,
+# attention tiles, the ops built on them): the portable CI pass builds only these.
+add_custom_target(strata_simd_tests)
 
 # strata_add_test(<name> [LABELS <label>...] SOURCES <file>... [LIBRARIES <target>...])
 #
@@ -64,6 +67,9 @@ function(strata_add_test name)
   if("unit" IN_LIST arg_LABELS)
     add_dependencies(strata_unit_tests ${name})
   endif()
+  if("simd" IN_LIST arg_LABELS)
+    add_dependencies(strata_simd_tests ${name})
+  endif()
   strata_target_options(${name})
   target_link_libraries(${name} PRIVATE GTest::gtest_main)
   foreach(_lib IN LISTS arg_LIBRARIES)
@@ -110,11 +116,11 @@ find_package(PNG QUIET)
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp,unit/test_profiler.cpp"
   "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
-  "test_ops|unit|unit/test_ops.cpp,unit/test_nn_ops.cpp"
+  "test_ops|unit,simd|unit/test_ops.cpp,unit/test_nn_ops.cpp"
   "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp,unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
   "test_nn_layers|gradcheck|unit/test_nn_layers.cpp,unit/test_nn_blocks.cpp"
-  "test_threads|unit|unit/test_threads.cpp"
+  "test_threads|unit,simd|unit/test_threads.cpp"
   "test_optim|unit|unit/test_optim.cpp,unit/test_schedule.cpp"
   "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
   "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
@@ -122,9 +128,9 @@ set(STRATA_TESTS
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
   "test_train|unit|unit/test_train_utils.cpp"
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
-  "test_attention|unit|unit/test_attention.cpp"
-  "test_attention_gradcheck|gradcheck|unit/test_attention_gradcheck.cpp"
-  "test_gemm|unit|unit/test_gemm.cpp"
+  "test_attention|unit,simd|unit/test_attention.cpp"
+  "test_attention_gradcheck|gradcheck,simd|unit/test_attention_gradcheck.cpp"
+  "test_gemm|unit,simd|unit/test_gemm.cpp"
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
   # GeoLAM example code (examples/geolam/, linked as geolam::common)
   "test_geolam_world|unit|geolam/test_world.cpp,geolam/test_render.cpp|geolam::common"
@@ -132,6 +138,7 @@ set(STRATA_TESTS
   "test_geolam_teacher|unit|geolam/test_teacher.cpp|geolam::common"
   "test_geolam_tokenizer|unit|geolam/test_tokenizer.cpp|geolam::common,strata::sparse"
   "test_geolam_video|unit|geolam/test_video.cpp|geolam::video"
+  "test_geolam_gfm|unit|geolam/test_gfm.cpp|geolam::common"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
