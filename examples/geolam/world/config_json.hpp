@@ -1,0 +1,47 @@
+#pragma once
+// Reading world configs from JSON: a config file is user input, so an unknown
+// key or a value of the wrong type is an error that names the key, and a
+// missing key keeps the default (a partial JSON edits the defaults).
+#include <nlohmann/json.hpp>
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+
+namespace geolam::config_json {
+
+// Throws unless j is an object whose keys all appear in `known` (the
+// config's own to_json output).
+inline void check_keys(const nlohmann::json& j, const nlohmann::json& known, const char* what) {
+  if (!j.is_object()) throw std::invalid_argument(std::string(what) + ": expected a JSON object, got " + j.dump());
+  for (const auto& item : j.items())
+    if (!known.contains(item.key())) throw std::invalid_argument(std::string(what) + ": unknown key '" + item.key() + "'");
+}
+
+// Reads j[key] into out if present: integers for integral fields, any number
+// for floating-point fields, booleans for bool fields.
+template <class T>
+void read(const nlohmann::json& j, const char* key, T& out, const char* what) {
+  auto it = j.find(key);
+  if (it == j.end()) return;
+  bool ok;
+  if constexpr (std::is_same_v<T, bool>) ok = it->is_boolean();
+  else if constexpr (std::is_integral_v<T>) ok = it->is_number_integer();
+  else ok = it->is_number();
+  if (!ok) {
+    const char* kind = std::is_same_v<T, bool> ? "a boolean" : std::is_integral_v<T> ? "an integer" : "a number";
+    throw std::invalid_argument(std::string(what) + ": '" + key + "' must be " + kind + ", got " + it->dump());
+  }
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+    // get<T>() would wrap an out-of-range value silently.
+    bool fits = it->is_number_unsigned()
+                    ? it->get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<T>::max())
+                    : (std::is_signed_v<T> && it->get<int64_t>() >= static_cast<int64_t>(std::numeric_limits<T>::min()) &&
+                       it->get<int64_t>() <= static_cast<int64_t>(std::numeric_limits<T>::max()));
+    if (!fits) throw std::invalid_argument(std::string(what) + ": '" + key + "' is out of range: " + it->dump());
+  }
+  out = it->get<T>();
+}
+
+}  // namespace geolam::config_json

@@ -1,0 +1,244 @@
+#pragma once
+// Closed-loop evaluation of action-chunk policies in the robot simulator, as
+// the paper evaluates its world-action model: at each replanning point the
+// policy sees the current frame, proprioception and task, returns an H-step
+// chunk, and the harness executes its first `execute_prefix` steps before
+// asking again. A trial ends when the task succeeds (its time is the simulated
+// time at that step) or after max_steps.
+//
+// Reference policies bracket a learned one:
+//   ExpertChunkPolicy  the ceiling: the scripted expert, planned H steps ahead
+//                      on a copy of the simulator (privileged state);
+//   ZeroPolicy         the floor: all-zero actions;
+//   OpenLoopPolicy     a fixed action sequence (a blind replay of a demo).
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <strata/core/tensor.hpp>
+
+#include "render.hpp"
+#include "robot.hpp"
+#include "robot_scene.hpp"
+#include "robot_sim.hpp"
+#include "wilson.hpp"
+
+namespace geolam {
+
+struct Observation {
+  strata::Tensor<uint8_t> rgb;     // [H, W, 3]; undefined when the policy does not want frames
+  strata::Tensor<float> proprio;   // [4]: end-effector xyz (world), gripper opening
+  int task = 0;
+  int64_t step = 0;                // control steps since the trial began
+  double time = 0.0;               // simulated seconds
+  const RobotSim* privileged = nullptr;  // the simulator itself: for scripted policies only
+};
+
+class Policy {
+ public:
+  virtual ~Policy() = default;
+  virtual std::string name() const = 0;
+  virtual void reset() {}  // a trial begins
+  // observation -> action chunk [H, 4] (rows as in actions: dx, dy, dz, gripper), H >= 1
+  virtual strata::Tensor<float> act(const Observation& observation) = 0;
+  // False lets the harness skip rendering (the reference policies never look).
+  virtual bool wants_frames() const { return true; }
+};
+
+// One evaluation scene: a config (domain, task) and the seed of its layout.
+struct RobotScene {
+  RobotSceneConfig config;
+  uint64_t seed = 0;
+};
+
+// The fixed scene lists of the closed-loop evaluation, n per domain (the paper
+// runs 20 ID and 20 OOD trials). Tasks alternate; OOD scenes alternate a novel
+// bowl and a novel table with distractors, in pairs so each meets both tasks.
+std::vector<RobotScene> evaluation_scenes(Domain domain, int n = 20, const RobotPhysics& physics = {});
+
+struct FrameOptions {
+  int width = 64, height = 64;
+  RenderOptions render;
+};
+
+struct TrialResult {
+  RobotScene scene;
+  bool success = false;
+  double time = 0.0;   // simulated seconds at success (or when the trial stopped)
+  int64_t steps = 0;
+  int64_t replans = 0;
+};
+
+struct EvalResult {
+  std::vector<TrialResult> trials;
+  int64_t successes = 0;
+  double success_rate = 0.0;
+  Interval ci95;  // Wilson
+  double mean_time = std::numeric_limits<double>::quiet_NaN();  // over successful trials
+};
+
+EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64_t execute_prefix = 5,
+                    int64_t max_steps = 200, const FrameOptions& frames = {});
+
+// ---- reference policies
+
+class ExpertChunkPolicy : public Policy {
+ public:
+  explicit ExpertChunkPolicy(int64_t horizon = 16, ExpertOptions base = {}) : horizon_(horizon), base_(base) {
+    if (horizon < 1) throw std::runtime_error("ExpertChunkPolicy: horizon must be >= 1");
+  }
+  std::string name() const override { return "expert"; }
+  bool wants_frames() const override { return false; }
+  strata::Tensor<float> act(const Observation& obs) override;
+
+ private:
+  int64_t horizon_;
+  ExpertOptions base_;
+};
+
+class ZeroPolicy : public Policy {
+ public:
+  explicit ZeroPolicy(int64_t horizon = 16) : horizon_(horizon) {}
+  std::string name() const override { return "zero"; }
+  bool wants_frames() const override { return false; }
+  strata::Tensor<float> act(const Observation&) override;
+
+ private:
+  int64_t horizon_;
+};
+
+// Plays `actions` in order whatever it observes (zeros, gripper open, once they run out).
+class OpenLoopPolicy : public Policy {
+ public:
+  explicit OpenLoopPolicy(std::vector<Action> actions, int64_t horizon = 16)
+      : actions_(std::move(actions)), horizon_(horizon) {}
+  std::string name() const override { return "open-loop"; }
+  bool wants_frames() const override { return false; }
+  strata::Tensor<float> act(const Observation& obs) override;
+
+ private:
+  std::vector<Action> actions_;
+  int64_t horizon_;
+};
+
+// ---- action rows <-> Action
+
+inline Action action_from_row(const float* row) {
+  return Action{Vec3(row[0], row[1], row[2]), static_cast<double>(row[3])};
+}
+inline void action_to_row(const Action& a, float* row) {
+  row[0] = static_cast<float>(a.delta.x());
+  row[1] = static_cast<float>(a.delta.y());
+  row[2] = static_cast<float>(a.delta.z());
+  row[3] = static_cast<float>(a.gripper);
+}
+
+// ---------------------------------------------------------------- inline definitions
+
+inline std::vector<RobotScene> evaluation_scenes(Domain domain, int n, const RobotPhysics& physics) {
+  if (n < 0) throw std::runtime_error("evaluation_scenes: n must be >= 0");
+  // Seeds from their own stream, far from the dataset generator's.
+  const uint64_t stream = domain == Domain::InDomain ? 0xE7A1'0001ull : 0xE7A1'0002ull;
+  std::vector<RobotScene> out;
+  for (int i = 0; i < n; ++i) {
+    RobotScene s;
+    s.config.domain = domain;
+    s.config.task = i % 2;
+    s.config.physics = physics;
+    if (domain == Domain::OutOfDomain) s.config.ood_shift = (i / 2) % 2 == 0 ? OodShift::Bowl : OodShift::Background;
+    s.seed = mix_seed(stream, static_cast<uint64_t>(i));
+    out.push_back(s);
+  }
+  return out;
+}
+
+inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64_t execute_prefix,
+                           int64_t max_steps, const FrameOptions& frames) {
+  if (execute_prefix < 1 || max_steps < 1)
+    throw std::runtime_error("evaluate: execute_prefix and max_steps must be >= 1, got " +
+                             std::to_string(execute_prefix) + " and " + std::to_string(max_steps));
+  EvalResult r;
+  double time_sum = 0.0;
+  RobotSim sim;
+  for (const RobotScene& scene : scenes) {
+    sim.reset(scene.config, scene.seed);
+    policy.reset();
+    TrialResult trial;
+    trial.scene = scene;
+    while (sim.steps() < max_steps && !trial.success) {
+      Observation obs;
+      if (policy.wants_frames()) obs.rgb = render(sim.state(), frames.width, frames.height, frames.render).rgb;
+      obs.proprio = strata::Tensor<float>(strata::Shape{4});
+      const Proprio q = sim.proprio();
+      for (int i = 0; i < 4; ++i) obs.proprio.data()[i] = static_cast<float>(q[i]);
+      obs.task = sim.task();
+      obs.step = sim.steps();
+      obs.time = sim.time();
+      obs.privileged = &sim;
+      strata::Tensor<float> chunk = policy.act(obs);
+      if (!chunk.defined() || chunk.ndim() != 2 || chunk.shape()[1] != 4 || chunk.shape()[0] < 1)
+        throw std::runtime_error("evaluate: policy '" + policy.name() + "' must return an action chunk [H, 4], got " +
+                                 (chunk.defined() ? strata::detail::cat(chunk.shape()) : std::string("nothing")));
+      chunk = chunk.contiguous();
+      ++trial.replans;
+      const int64_t n = std::min(execute_prefix, chunk.shape()[0]);
+      for (int64_t s = 0; s < n && sim.steps() < max_steps; ++s) {
+        sim.step(action_from_row(chunk.data() + 4 * s));
+        if (sim.success()) {
+          trial.success = true;
+          break;
+        }
+      }
+    }
+    trial.steps = sim.steps();
+    trial.time = sim.time();
+    if (trial.success) {
+      ++r.successes;
+      time_sum += trial.time;
+    }
+    r.trials.push_back(trial);
+  }
+  const auto n = static_cast<long>(scenes.size());
+  r.success_rate = n > 0 ? static_cast<double>(r.successes) / static_cast<double>(n) : 0.0;
+  r.ci95 = wilson_interval(static_cast<long>(r.successes), n);
+  if (r.successes > 0) r.mean_time = time_sum / static_cast<double>(r.successes);
+  return r;
+}
+
+inline strata::Tensor<float> ExpertChunkPolicy::act(const Observation& obs) {
+  if (obs.privileged == nullptr)
+    throw std::runtime_error("ExpertChunkPolicy: needs the simulator (Observation::privileged)");
+  RobotSim plan = *obs.privileged;  // plan on a copy: the harness executes a prefix of it
+  const ExpertOptions o = expert_options_for(plan.seed(), base_);
+  strata::Tensor<float> chunk(strata::Shape{horizon_, 4});
+  for (int64_t h = 0; h < horizon_; ++h) {
+    const Action a = expert_action(plan, o);
+    action_to_row(a, chunk.data() + 4 * h);
+    // Step with what the chunk holds (floats), so the plan matches what will run.
+    plan.step(action_from_row(chunk.data() + 4 * h));
+  }
+  return chunk;
+}
+
+inline strata::Tensor<float> ZeroPolicy::act(const Observation&) {
+  strata::Tensor<float> chunk(strata::Shape{horizon_, 4});
+  std::fill(chunk.data(), chunk.data() + chunk.numel(), 0.0f);
+  return chunk;
+}
+
+inline strata::Tensor<float> OpenLoopPolicy::act(const Observation& obs) {
+  strata::Tensor<float> chunk(strata::Shape{horizon_, 4});
+  for (int64_t h = 0; h < horizon_; ++h) {
+    const auto t = static_cast<std::size_t>(obs.step + h);
+    action_to_row(t < actions_.size() ? actions_[t] : Action{}, chunk.data() + 4 * h);
+  }
+  return chunk;
+}
+
+}  // namespace geolam
