@@ -38,7 +38,11 @@ foreach(_src IN LISTS _strata_bench_sources)
     endif()
   elseif(_name MATCHES "^geolam_")
     # The GeoLAM data-side benchmarks (world, teacher, tokenizer, video).
+    # One named like an example program (geolam_tokenizer) gets a _bench suffix.
     if(TARGET geolam::common)
+      if(TARGET ${_name})
+        set(_name ${_name}_bench)
+      endif()
       strata_add_benchmark(${_name} SOURCES "${_src}")
       target_link_libraries(${_name} PRIVATE geolam::common)
       if(TARGET geolam::video)

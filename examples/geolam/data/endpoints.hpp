@@ -83,7 +83,7 @@ inline std::vector<EndpointPair> sample_endpoint_pairs(int64_t num_frames,
   const int64_t total = count_endpoint_pairs(num_frames, strides);
   if (total == 0) {
     const int64_t smallest = *std::min_element(strides.begin(), strides.end());
-    throw strata::ValueError(strata::detail::cat("sample_endpoint_pairs: too short: ", num_frames,
+    throw strata::ValueError(strata::str("sample_endpoint_pairs: too short: ", num_frames,
                                                  " frames, need at least ", smallest + 1, " for stride ", smallest));
   }
   // Pair i is a function of counter i alone (counter-based Philox), so any

@@ -318,7 +318,7 @@ class VideoReader {
  private:
   template <class... Args>
   [[noreturn]] static void fail(Args&&... args) {
-    throw VideoError(strata::detail::cat(std::forward<Args>(args)...));
+    throw VideoError(strata::str(std::forward<Args>(args)...));
   }
   static double rate(AVRational r) { return r.num > 0 && r.den > 0 ? av_q2d(r) : 0.0; }
 

@@ -184,7 +184,7 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
       strata::Tensor<float> chunk = policy.act(obs);
       if (!chunk.defined() || chunk.ndim() != 2 || chunk.shape()[1] != 4 || chunk.shape()[0] < 1)
         throw std::runtime_error("evaluate: policy '" + policy.name() + "' must return an action chunk [H, 4], got " +
-                                 (chunk.defined() ? strata::detail::cat(chunk.shape()) : std::string("nothing")));
+                                 (chunk.defined() ? strata::str(chunk.shape()) : std::string("nothing")));
       chunk = chunk.contiguous();
       ++trial.replans;
       const int64_t n = std::min(execute_prefix, chunk.shape()[0]);

@@ -29,12 +29,19 @@ class ValueError : public Error {
   using Error::Error;
 };
 
-namespace detail {
+// str("a is ", shape, ", b is ", other): the arguments streamed into one
+// string, for error messages (c10::str's job in PyTorch).
 template <class... Args>
-std::string cat(Args&&... args) {
+std::string str(Args&&... args) {
   std::ostringstream os;
   (os << ... << std::forward<Args>(args));
   return os.str();
+}
+
+namespace detail {
+template <class... Args>
+std::string cat(Args&&... args) {
+  return str(std::forward<Args>(args)...);
 }
 }  // namespace detail
 
