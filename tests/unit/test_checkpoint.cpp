@@ -123,6 +123,22 @@ TEST(Checkpoint, RoundTripWithVersionAndSections) {
   fs::remove_all(dir);
 }
 
+// Weight files that are not checkpoints get the same crash-safe write with
+// exactly the metadata given (no checkpoint keys), replacing an older file.
+TEST(Checkpoint, AtomicSafetensorsKeepsTheGivenMetadata) {
+  auto dir = fresh_dir("atomic");
+  const std::string path = (dir / "w.safetensors").string();
+  { std::ofstream(path) << "an older, torn file"; }
+  io::Metadata meta{{"format", "test"}};
+  io::save_safetensors_atomic(path, io::to_entries<float>({{"w", arange<float>(3)}}), meta);
+  io::SafetensorsFile f(path);
+  EXPECT_EQ(f.metadata(), meta);
+  EXPECT_EQ(f.get<float>("w")(2), 2.0f);
+  for (const auto& e : fs::directory_iterator(dir)) EXPECT_EQ(e.path().filename(), "w.safetensors");
+  EXPECT_THROW(io::save_safetensors_atomic((dir / "no" / "w.safetensors").string(), {}, meta), IoError);
+  fs::remove_all(dir);
+}
+
 TEST(Checkpoint, ManagerKeepsLastNAndResolvesResume) {
   auto dir = fresh_dir("manager");
   io::CheckpointManager m(dir.string(), 2);

@@ -48,19 +48,18 @@ inline void fsync_directory(const std::filesystem::path& dir) {
 }
 }  // namespace detail
 
-// Writes `data` to `path` atomically (see the header comment).
-inline void save_checkpoint(const std::string& path, const CheckpointData& data) {
+// A safetensors file written crash-safely (see the header comment), with
+// exactly the metadata given: for weight files that are not checkpoints.
+inline void save_safetensors_atomic(const std::string& path, const std::vector<TensorEntry>& entries,
+                                    const Metadata& metadata = {}) {
   namespace fs = std::filesystem;
   fs::path target(path);
   fs::path dir = target.parent_path();
   fs::path tmp = target;
   tmp += ".tmp-" + std::to_string(::getpid());
-  Metadata meta;
-  meta[kCheckpointVersionKey] = std::to_string(kCheckpointFormatVersion);
-  meta[kCheckpointMetaKey] = data.meta.dump();
   try {
     FileWriter w(tmp.string());
-    write_safetensors(w, data.tensors, meta);
+    write_safetensors(w, entries, metadata);
     w.sync();
     w.close();
     if (std::rename(tmp.c_str(), target.c_str()) != 0) detail::throw_errno("cannot rename into", path, errno);
@@ -70,6 +69,14 @@ inline void save_checkpoint(const std::string& path, const CheckpointData& data)
     throw;
   }
   detail::fsync_directory(dir);
+}
+
+// Writes `data` to `path` atomically (see the header comment).
+inline void save_checkpoint(const std::string& path, const CheckpointData& data) {
+  Metadata meta;
+  meta[kCheckpointVersionKey] = std::to_string(kCheckpointFormatVersion);
+  meta[kCheckpointMetaKey] = data.meta.dump();
+  save_safetensors_atomic(path, data.tensors, meta);
 }
 
 // A checkpoint opened for reading: its tensors by section and its JSON.

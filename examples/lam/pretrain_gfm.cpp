@@ -1,0 +1,358 @@
+// geolam_pretrain_gfm: pretrains the geometric foundation model stand-in
+// (examples/geolam/gfm/) on frames of the synthetic world — depth L1 and
+// normal cosine where a surface was hit, RGB reconstruction everywhere — and
+// saves it as safetensors for the latent-action model, which loads and
+// freezes it.
+//
+//   geolam_pretrain_gfm --preset tiny --out runs/gfm_tiny.safetensors --metrics runs/gfm_tiny.jsonl
+//   geolam_pretrain_gfm --preset small --out runs/gfm_small.safetensors --data data/train
+//
+// A run is a function of its flags: frames are drawn from --seed and the
+// sample index, so the same command gives the same weights for any --threads,
+// and --resume continues a stopped run to the weights it would have reached.
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <strata/strata.hpp>
+#include <strata/train.hpp>
+
+#include "geolam/gfm/frame_source.hpp"
+#include "geolam/gfm/gfm_io.hpp"
+#include "geolam/gfm/pretrain.hpp"
+#include "geolam/gfm/preview.hpp"
+
+namespace fs = std::filesystem;
+using geolam::GfmBatch;
+
+namespace {
+
+constexpr const char* kProgram = "geolam_pretrain_gfm";
+constexpr int64_t kEvalFrames = 16;  // a fixed held-out batch, evaluated --eval-every steps
+
+struct Args {
+  std::string preset = "tiny";
+  std::string config;  // JSON file: {"model": {...}, "train": {...}}, each optional
+  std::string out;
+  std::optional<int64_t> steps, batch;
+  std::optional<double> lr;
+  std::optional<uint64_t> seed;
+  int threads = 0;
+  std::string data;
+  std::string metrics;
+  std::string preview;
+  std::string resume = "none";
+  std::string checkpoint_dir;
+  int64_t checkpoint_every = 0;
+  int64_t eval_every = 0;
+  int64_t prefetch = 2;
+  int64_t log_every = 25;
+};
+
+// CLI11's number validators print their range as a 300-digit double; these say it plainly.
+CLI::Validator at_least(int64_t lo) {
+  return CLI::Validator(
+      [lo](std::string& s) -> std::string {
+        std::size_t used = 0;
+        try {
+          if (std::stoll(s, &used) >= lo && used == s.size()) return "";
+        } catch (const std::exception&) {
+        }
+        return "expected an integer >= " + std::to_string(lo) + ", got '" + s + "'";
+      },
+      "INT>=" + std::to_string(lo));
+}
+// A u64 written in decimal digits only (CLI11 would wrap "-3" around).
+CLI::Validator unsigned_integer() {
+  return CLI::Validator(
+      [](std::string& s) -> std::string {
+        if (!s.empty() && s.size() <= 20 && s.find_first_not_of("0123456789") == std::string::npos &&
+            (s.size() < 20 || s <= "18446744073709551615"))
+          return "";
+        return "expected an integer in [0, 2^64), got '" + s + "'";
+      },
+      "UINT");
+}
+CLI::Validator positive_real() {
+  return CLI::Validator(
+      [](std::string& s) -> std::string {
+        std::size_t used = 0;
+        try {
+          if (std::stod(s, &used) > 0 && used == s.size()) return "";
+        } catch (const std::exception&) {
+        }
+        return "expected a positive number, got '" + s + "'";
+      },
+      "REAL>0");
+}
+
+nlohmann::json read_json_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("--config: cannot open '" + path + "'");
+  auto j = nlohmann::json::parse(in, nullptr, false);
+  if (j.is_discarded()) throw std::runtime_error("--config: '" + path + "' is not valid JSON");
+  if (!j.is_object()) throw std::runtime_error("--config: '" + path + "' must hold a JSON object");
+  for (const auto& item : j.items())
+    if (item.key() != "model" && item.key() != "train")
+      throw std::runtime_error("--config: '" + path + "': unknown key '" + item.key() + "' (expected model, train)");
+  return j;
+}
+
+// The mean of a metric over the first or last n rows (how the run went, in two numbers).
+struct Curve {
+  std::vector<double> loss;
+  double head(std::size_t n) const { return mean(0, std::min(n, loss.size())); }
+  double tail(std::size_t n) const { return mean(loss.size() - std::min(n, loss.size()), loss.size()); }
+  double mean(std::size_t lo, std::size_t hi) const {
+    double s = 0;
+    for (std::size_t i = lo; i < hi; ++i) s += loss[i];
+    return hi > lo ? s / static_cast<double>(hi - lo) : NAN;
+  }
+};
+
+geolam::GfmLosses<float> evaluate(const geolam::GeometricModel<float>& model, const GfmBatch& b,
+                                  const geolam::GfmTrainOptions& o) {
+  strata::NoGradGuard ng;
+  return geolam::gfm_losses(model, b, o);
+}
+
+int run(const Args& a) {
+  // ---- configuration: preset, then the --config file, then flags
+  geolam::GfmConfig model_cfg = geolam::gfm_preset(a.preset);
+  geolam::GfmTrainOptions train = geolam::gfm_train_preset(a.preset);
+  if (!a.config.empty()) {
+    nlohmann::json j = read_json_file(a.config);
+    try {
+      if (j.contains("model")) from_json(j.at("model"), model_cfg);
+      if (j.contains("train")) from_json(j.at("train"), train);
+    } catch (const std::exception& e) {
+      throw std::runtime_error("--config '" + a.config + "': " + e.what());
+    }
+  }
+  if (a.steps) train.steps = *a.steps;
+  if (a.batch) train.batch = *a.batch;
+  if (a.lr) train.lr = *a.lr;
+  if (a.seed) train.seed = *a.seed;
+  model_cfg.validate();
+  train.validate();
+  if (a.threads > 0) strata::set_num_threads(a.threads);
+  const nlohmann::json run_config = {{"model", model_cfg}, {"train", train}};
+
+  const fs::path out(a.out);
+  if (!out.parent_path().empty() && !fs::is_directory(out.parent_path()))
+    throw std::runtime_error("--out: folder '" + out.parent_path().string() + "' does not exist");
+  if (!a.preview.empty() && !fs::path(a.preview).parent_path().empty() &&
+      !fs::is_directory(fs::path(a.preview).parent_path()))
+    throw std::runtime_error("--preview: folder '" + fs::path(a.preview).parent_path().string() + "' does not exist");
+  const std::string ckpt_dir = a.checkpoint_dir.empty() ? a.out + ".ckpt" : a.checkpoint_dir;
+
+  // ---- data: the world rendered on the fly, or a dataset folder
+  const int size = static_cast<int>(model_cfg.image_size);
+  std::unique_ptr<geolam::WorldFrames> world;
+  std::unique_ptr<geolam::DatasetFrames> dataset;
+  std::function<GfmBatch(const std::vector<int64_t>&)> make_batch;
+  std::optional<strata::train::Sampler> sampler;
+  // Held-out frames: another seed of the world (for a dataset, its first frames).
+  geolam::WorldFrames eval_world(size, train.seed ^ 0xE7A1ull, train.human_fraction, train.robot_fraction);
+  std::vector<int64_t> eval_idx(kEvalFrames);
+  for (int64_t i = 0; i < kEvalFrames; ++i) eval_idx[static_cast<std::size_t>(i)] = i;
+  GfmBatch eval_batch;
+  if (a.data.empty()) {
+    world = std::make_unique<geolam::WorldFrames>(size, train.seed, train.human_fraction, train.robot_fraction);
+    make_batch = [w = world.get()](const std::vector<int64_t>& idx) { return w->batch(idx); };
+    sampler.emplace(train.steps * train.batch, strata::train::LoaderOptions{.batch_size = train.batch, .shuffle = false});
+    eval_batch = eval_world.batch(eval_idx);
+    std::cerr << kProgram << ": rendering frames on the fly (" << train.human_fraction * 100 << "% human clips, "
+              << train.robot_fraction * 100 << "% robot demos, the rest tabletop scenes), " << size << "x" << size
+              << "\n";
+  } else {
+    dataset = std::make_unique<geolam::DatasetFrames>(a.data, size);
+    const auto& s = dataset->summary();
+    std::cerr << kProgram << ": dataset '" << a.data << "': " << s.episodes << " episodes, " << s.frames
+              << " frames; geometry regenerated for " << s.with_geometry << " episodes\n";
+    for (std::size_t i = 0; i < s.notes.size() && i < 5; ++i) std::cerr << "  " << s.notes[i] << "\n";
+    if (s.notes.size() > 5) std::cerr << "  (" << s.notes.size() - 5 << " more without geometry)\n";
+    if (dataset->size() < train.batch)
+      throw std::runtime_error("--data '" + a.data + "' has " + std::to_string(dataset->size()) +
+                               " frames, fewer than one batch of " + std::to_string(train.batch));
+    make_batch = [d = dataset.get()](const std::vector<int64_t>& idx) { return d->batch(idx); };
+    sampler.emplace(dataset->size(), strata::train::LoaderOptions{
+                                         .batch_size = train.batch, .shuffle = true, .drop_last = true, .seed = train.seed});
+    std::vector<int64_t> first(static_cast<std::size_t>(std::min<int64_t>(kEvalFrames, dataset->size())));
+    for (std::size_t i = 0; i < first.size(); ++i) first[i] = static_cast<int64_t>(i);
+    eval_batch = dataset->batch(first);
+  }
+
+  // ---- model, optimizer, resume
+  strata::Generator init(train.seed);
+  geolam::GeometricModel<float> model(model_cfg, init);
+  geolam::GfmPretrainer trainer(model, train);
+  strata::io::CheckpointManager manager(ckpt_dir, 2);
+  strata::train::Resumable<float> state;
+  state.model = &model;
+  state.optimizer = &trainer.optimizer();
+  state.scheduler = &trainer.scheduler();
+  state.config = run_config;
+  int64_t step = 0;
+  if (auto path = manager.resolve_resume(a.resume)) {
+    strata::io::CheckpointFile file(*path);
+    strata::train::restore(file, state);
+    if (state.config != run_config)
+      throw std::runtime_error("--resume: '" + *path + "' was written by a run with another config " +
+                               state.config.dump() + "; this run is " + run_config.dump());
+    step = state.step;
+    sampler->set_state(*state.loader);
+    std::cerr << kProgram << ": resumed from '" << *path << "' at step " << step << "\n";
+  } else if (a.resume == "auto") {
+    std::cerr << kProgram << ": no checkpoint in '" << ckpt_dir << "', starting fresh\n";
+  }
+  strata::train::Prefetcher<GfmBatch> loader(*sampler, make_batch, a.prefetch);
+
+  std::cerr << kProgram << ": preset " << a.preset << ", " << model.num_parameters() << " parameters, "
+            << train.steps << " steps of " << train.batch << " frames, " << strata::get_num_threads()
+            << " threads\n";
+  std::optional<strata::train::MetricsLogger> log;
+  if (!a.metrics.empty()) log.emplace(strata::train::MetricsOptions{.jsonl = a.metrics, .append = step > 0});
+
+  auto save_checkpoint = [&](int64_t at) {
+    state.step = at;
+    state.loader = loader.state();
+    return manager.save(at, strata::train::capture(state));
+  };
+  auto log_eval = [&](int64_t at) {
+    geolam::GfmLosses<float> e = evaluate(model, eval_batch, train);
+    if (log) log->log(at, "eval", {{"loss", static_cast<double>(e.total.item())}, {"depth_l1", e.depth},
+                                   {"normal_cos", e.normal}, {"rgb_mse", e.rgb}});
+    return e;
+  };
+  geolam::GfmLosses<float> eval_start = log_eval(step);
+
+  // ---- train
+  strata::train::StopSignal stop;
+  strata::train::Progress bar(train.steps, {.desc = "gfm", .every = a.log_every, .initial = step});
+  Curve curve;
+  const auto t0 = std::chrono::steady_clock::now();
+  const int64_t first_step = step;
+  for (; step < train.steps; ++step) {
+    if (stop.requested()) {
+      std::string p = save_checkpoint(step);
+      bar.finish();
+      std::cerr << kProgram << ": stopped at step " << step << "; checkpoint '" << p
+                << "' (continue with --resume auto)\n";
+      return 128 + stop.signal();
+    }
+    GfmBatch batch = loader.next();
+    geolam::GfmPretrainer::Step s = trainer.step(batch);
+    if (!std::isfinite(s.loss))
+      throw std::runtime_error("the loss is not finite at step " + std::to_string(step) + "; lower --lr");
+    curve.loss.push_back(s.loss);
+    if (log)
+      log->log(step, "train", {{"loss", s.loss}, {"depth_l1", s.depth}, {"normal_cos", s.normal}, {"rgb_mse", s.rgb},
+                               {"lr", s.lr}, {"grad_norm", s.grad_norm}});
+    bar.update(1, {{"loss", s.loss}, {"depth", s.depth}, {"normal", s.normal}, {"rgb", s.rgb}});
+    if (a.eval_every > 0 && (step + 1) % a.eval_every == 0 && step + 1 < train.steps) log_eval(step + 1);
+    if (a.checkpoint_every > 0 && (step + 1) % a.checkpoint_every == 0 && step + 1 < train.steps)
+      save_checkpoint(step + 1);
+  }
+  bar.finish();
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  geolam::GfmLosses<float> eval_end = log_eval(step);
+
+  // ---- save
+  save_checkpoint(step);
+  strata::io::Metadata meta{{"generator", kProgram},
+                            {"preset", a.preset},
+                            {"gfm_train", nlohmann::json(train).dump()},
+                            {"steps", std::to_string(step)},
+                            {"data", a.data.empty() ? "world" : a.data}};
+  geolam::save_geometric_model(a.out, model, meta);
+
+  const int64_t ran = step - first_step;
+  std::cerr << kProgram << ": " << ran << " steps in " << seconds << " s (" << (ran * train.batch) / std::max(seconds, 1e-9)
+            << " frames/s)\n";
+  if (!curve.loss.empty())
+    std::cerr << kProgram << ": train loss " << curve.head(10) << " (first 10 steps) -> " << curve.tail(10)
+              << " (last 10)\n";
+  std::cerr << kProgram << ": held-out loss " << eval_start.total.item() << " -> " << eval_end.total.item()
+            << "  (depth L1 " << eval_start.depth << " -> " << eval_end.depth << " m, normal 1-cos "
+            << eval_start.normal << " -> " << eval_end.normal << ", RGB MSE " << eval_start.rgb << " -> "
+            << eval_end.rgb << ")\n";
+  if (!a.preview.empty()) {
+    strata::train::save_image_grid(a.preview, geolam::gfm_preview(model, eval_batch, 8), {.nrow = 8});
+    std::cerr << kProgram << ": preview of held-out frames in '" << a.preview
+              << "' (rows: input, reconstruction, depth target, depth, normal target, normals)\n";
+  }
+  std::cerr << kProgram << ": saved '" << a.out << "'\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Pretrains the GeoLAM geometric foundation model stand-in (a small ViT with depth and normal heads "
+               "and a multi-level RGB decoder) on synthetic-world frames, and saves it as safetensors.",
+               kProgram};
+  app.footer(
+      "Losses: depth L1 and normal (1 - cos) on pixels that hit a surface, RGB MSE of the reconstruction from all "
+      "feature levels.\nOn a shared, busy machine set OMP_WAIT_POLICY=passive: spinning OpenMP threads of competing "
+      "processes slow every step many times over.");
+  Args a;
+  app.add_option("--preset", a.preset, "Model and training defaults: tiny (CI, a minute on 2 cores) or small")
+      ->check(CLI::IsMember({"tiny", "small"}))
+      ->capture_default_str();
+  app.add_option("--config", a.config,
+                 "JSON file overriding the preset: {\"model\": {GfmConfig keys}, \"train\": {GfmTrainOptions keys}}")
+      ->check(CLI::ExistingFile);
+  app.add_option("--out", a.out, "Weights file to write (safetensors; written atomically)")->required();
+  app.add_option("--steps", a.steps, "Optimizer steps (default: the preset's)")->check(at_least(1));
+  app.add_option("--batch", a.batch, "Frames per step (default: the preset's)")->check(at_least(1));
+  app.add_option("--lr", a.lr, "Peak AdamW learning rate (default: the preset's)")->check(positive_real());
+  app.add_option("--seed", a.seed, "Seed of the initialization and of the rendered frames (default 0)")
+      ->check(unsigned_integer());
+  app.add_option("--threads", a.threads, "Worker threads (default: physical cores)")->check(at_least(0));
+  app.add_option("--data", a.data,
+                 "Dataset folder (manifest.json + episodes) to take frames from instead of rendering new ones; "
+                 "geometry targets are regenerated from each episode's seed and config")
+      ->check(CLI::ExistingDirectory);
+  app.add_option("--metrics", a.metrics, "Write per-step metrics as JSON Lines to this file");
+  app.add_option("--preview", a.preview,
+                 "At the end, write a PNG of 8 held-out frames: input, reconstruction, depth and normals (target and "
+                 "prediction)");
+  app.add_option("--resume", a.resume, "Continue a run: auto (newest checkpoint in --checkpoint-dir), none, or a path")
+      ->capture_default_str();
+  app.add_option("--checkpoint-dir", a.checkpoint_dir, "Folder of training checkpoints (default: <out>.ckpt)");
+  app.add_option("--checkpoint-every", a.checkpoint_every,
+                 "Save a checkpoint every N steps (0: only at the end and on SIGINT/SIGTERM)")
+      ->check(at_least(0))
+      ->capture_default_str();
+  app.add_option("--eval-every", a.eval_every, "Evaluate the held-out batch every N steps (0: at start and end only)")
+      ->check(at_least(0))
+      ->capture_default_str();
+  app.add_option("--prefetch", a.prefetch, "Batches rendered ahead on a background thread (0: none)")
+      ->check(at_least(0))
+      ->capture_default_str();
+  app.add_option("--log-every", a.log_every, "Progress line every N steps when stderr is not a terminal")
+      ->check(at_least(1))
+      ->capture_default_str();
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    return run(a);
+  } catch (const std::exception& e) {
+    std::cerr << kProgram << ": error: " << e.what() << "\n";
+    return 1;
+  }
+}
