@@ -392,7 +392,7 @@ TEST(Dataset, IntervalLabelsFromAFileMatchTheSimulator) {
   // Actions in the file are the commanded ones, rows leading frame t to t+1.
   EXPECT_FLOAT_EQ(e.actions.data()[4 * 3 + 0], static_cast<float>(ep.actions[3].delta.x()));
   EXPECT_FLOAT_EQ(e.actions.data()[4 * 3 + 3], static_cast<float>(ep.actions[3].gripper));
-  EXPECT_EQ(e.phase.data()[0], static_cast<int64_t>(geolam::MotionClass::Reach));
+  EXPECT_EQ(e.phase.data()[0], static_cast<int64_t>(geolam::RobotPhase::Reach));
 }
 
 }  // namespace

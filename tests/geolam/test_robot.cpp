@@ -21,7 +21,7 @@ namespace {
 
 using geolam::Action;
 using geolam::Domain;
-using geolam::MotionClass;
+using geolam::RobotPhase;
 using geolam::RobotEpisodeConfig;
 using geolam::RobotSceneConfig;
 using geolam::RobotSim;
@@ -327,13 +327,13 @@ TEST(RobotEpisode, PhasesRunThroughTheScriptInOrder) {
     ASSERT_TRUE(ep.success);
     ASSERT_EQ(ep.phases.size(), ep.states.size());
     ASSERT_EQ(ep.actions.size(), ep.states.size());
-    std::set<MotionClass> seen(ep.phases.begin(), ep.phases.end());
-    EXPECT_EQ(seen.size(), static_cast<std::size_t>(geolam::kMotionClasses));
+    std::set<RobotPhase> seen(ep.phases.begin(), ep.phases.end());
+    EXPECT_EQ(seen.size(), static_cast<std::size_t>(geolam::kRobotPhases));
     for (std::size_t t = 1; t < ep.phases.size(); ++t) EXPECT_GE(ep.phases[t], ep.phases[t - 1]) << "step " << t;
-    EXPECT_EQ(ep.phases.back(), MotionClass::Idle);
+    EXPECT_EQ(ep.phases.back(), RobotPhase::Idle);
     // c.idle_steps idle frames close the episode.
     int idle = 0;
-    for (MotionClass m : ep.phases) idle += m == MotionClass::Idle;
+    for (RobotPhase m : ep.phases) idle += m == RobotPhase::Idle;
     EXPECT_EQ(idle, c.idle_steps);
   }
 }
@@ -355,11 +355,11 @@ TEST(RobotEpisode, IntervalLabelIsTheSumOfAppliedDeltas) {
     }
   }
   // An interval inside one phase takes that phase; a mixed one the majority.
-  const MotionClass reach_then_grasp[] = {MotionClass::Reach, MotionClass::Grasp, MotionClass::Grasp};
-  EXPECT_EQ(geolam::interval_motion(reach_then_grasp, 3), MotionClass::Grasp);
-  EXPECT_EQ(geolam::interval_motion(reach_then_grasp, 2), MotionClass::Reach);  // a tie goes to the first
-  EXPECT_EQ(geolam::robot_interval_label(ep, 0, 3).motion, MotionClass::Reach);
-  EXPECT_EQ(geolam::robot_interval_label(ep, ep.frames() - 4, 3).motion, MotionClass::Idle);
+  const RobotPhase reach_then_grasp[] = {RobotPhase::Reach, RobotPhase::Grasp, RobotPhase::Grasp};
+  EXPECT_EQ(geolam::interval_motion(reach_then_grasp, 3), RobotPhase::Grasp);
+  EXPECT_EQ(geolam::interval_motion(reach_then_grasp, 2), RobotPhase::Reach);  // a tie goes to the first
+  EXPECT_EQ(geolam::robot_interval_label(ep, 0, 3).motion, RobotPhase::Reach);
+  EXPECT_EQ(geolam::robot_interval_label(ep, ep.frames() - 4, 3).motion, RobotPhase::Idle);
   EXPECT_THROW(geolam::robot_interval_label(ep, ep.frames() - 3, 3), std::runtime_error);
   EXPECT_THROW(geolam::robot_interval_label(ep, 0, 0), std::runtime_error);
 }

@@ -152,8 +152,8 @@ inline RobotIntervalLabel robot_interval_label(const Episode& e, int64_t t, int6
   const float* b = q.data() + 4 * (t + k);
   for (int i = 0; i < 3; ++i) l.displacement[i] = static_cast<double>(b[i]) - static_cast<double>(a[i]);
   l.gripper_change = static_cast<double>(b[3]) - static_cast<double>(a[3]);
-  std::vector<MotionClass> phases(static_cast<std::size_t>(k));
-  for (int64_t s = 0; s < k; ++s) phases[static_cast<std::size_t>(s)] = static_cast<MotionClass>(ph.data()[t + s]);
+  std::vector<RobotPhase> phases(static_cast<std::size_t>(k));
+  for (int64_t s = 0; s < k; ++s) phases[static_cast<std::size_t>(s)] = static_cast<RobotPhase>(ph.data()[t + s]);
   l.motion = interval_motion(phases.data(), k);
   return l;
 }

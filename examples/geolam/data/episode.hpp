@@ -6,7 +6,7 @@
 //                                                in [0,1] (1 = open); row t leads from frame t to t+1
 //                proprio          F32 [T, 4]     end-effector xyz (world), gripper opening in [0,1]
 //                task             I64 [1]        0: bowl onto plate, 1: bowl beside plate
-//                phase            I64 [T]        robot MotionClass in progress (robot.hpp)
+//                phase            I64 [T]        robot RobotPhase in progress (robot.hpp)
 //   human        hand_position    F32 [T, 3]     world
 //                hand_rotation    F32 [T, 3, 3]  hand -> world
 //                camera_position  F32 [T, 3]     world
@@ -234,8 +234,8 @@ inline void validate_episode(const Episode& e, const std::string& where) {
   if (e.kind == EpisodeKind::Robot) {
     if (!in_range(e.task, 0, kRobotTasks))
       fail("'task' must be 0 or 1, got " + std::to_string(e.task.contiguous().data()[0]));
-    if (!in_range(e.phase, 0, kMotionClasses))
-      fail("'phase' holds a code outside [0, " + std::to_string(kMotionClasses) + ")");
+    if (!in_range(e.phase, 0, kRobotPhases))
+      fail("'phase' holds a code outside [0, " + std::to_string(kRobotPhases) + ")");
   }
   if (e.kind == EpisodeKind::Human && !in_range(e.motion_class, 0, kNumHumanMotions))
     fail("'motion_class' holds a code outside [0, " + std::to_string(kNumHumanMotions) + ")");

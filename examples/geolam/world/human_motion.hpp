@@ -2,7 +2,7 @@
 // The motion classes of human clips: the one list of names, in the order of
 // their integer codes (the `motion_class` array of an episode file stores the
 // codes). Labels are for evaluation only; no trainer reads them. (Robot
-// episodes have their own phase vocabulary, MotionClass in robot.hpp.)
+// episodes have their own phase vocabulary, RobotPhase in robot.hpp.)
 #include <array>
 #include <cstdint>
 #include <stdexcept>

@@ -34,9 +34,9 @@
 
 namespace geolam {
 
-enum class MotionClass : int { Reach = 0, Grasp, Lift, Carry, Place, Release, Idle };
-inline constexpr int kMotionClasses = 7;
-const char* to_string(MotionClass m);
+enum class RobotPhase : int { Reach = 0, Grasp, Lift, Carry, Place, Release, Idle };
+inline constexpr int kRobotPhases = 7;
+const char* to_string(RobotPhase m);
 
 struct ExpertOptions {
   double speed = 0.02;          // metres per step when far from a waypoint
@@ -49,7 +49,7 @@ struct ExpertOptions {
 
 struct ExpertDecision {
   Action action;
-  MotionClass phase = MotionClass::Idle;
+  RobotPhase phase = RobotPhase::Idle;
 };
 
 // The expert's next command and the phase it belongs to.
@@ -79,7 +79,7 @@ struct RobotEpisode {
   std::vector<Action> actions;      // as commanded
   std::vector<Vec3> applied;        // end-effector delta the simulator applied (after clamping)
   std::vector<Proprio> proprio;     // at frame t
-  std::vector<MotionClass> phases;  // the expert's phase at step t
+  std::vector<RobotPhase> phases;  // the expert's phase at step t
   bool success = false;
   double success_time = std::numeric_limits<double>::quiet_NaN();  // simulated seconds
 
@@ -97,11 +97,11 @@ RobotEpisode run_expert_episode(const RobotEpisodeConfig& config, uint64_t seed)
 struct RobotIntervalLabel {
   Vec3 displacement = Vec3::Zero();
   double gripper_change = 0.0;
-  MotionClass motion = MotionClass::Idle;
+  RobotPhase motion = RobotPhase::Idle;
 };
 RobotIntervalLabel robot_interval_label(const RobotEpisode& episode, int64_t t, int64_t k);
 // The majority rule above over any phase sequence (the episode-file version uses it too).
-MotionClass interval_motion(const MotionClass* phases, int64_t k);
+RobotPhase interval_motion(const RobotPhase* phases, int64_t k);
 
 void to_json(nlohmann::json& j, const ExpertOptions& o);
 void from_json(const nlohmann::json& j, ExpertOptions& o);
@@ -110,15 +110,15 @@ void from_json(const nlohmann::json& j, RobotEpisodeConfig& c);
 
 // ---------------------------------------------------------------- inline definitions
 
-inline const char* to_string(MotionClass m) {
+inline const char* to_string(RobotPhase m) {
   switch (m) {
-    case MotionClass::Reach: return "reach";
-    case MotionClass::Grasp: return "grasp";
-    case MotionClass::Lift: return "lift";
-    case MotionClass::Carry: return "carry";
-    case MotionClass::Place: return "place";
-    case MotionClass::Release: return "release";
-    case MotionClass::Idle: return "idle";
+    case RobotPhase::Reach: return "reach";
+    case RobotPhase::Grasp: return "grasp";
+    case RobotPhase::Lift: return "lift";
+    case RobotPhase::Carry: return "carry";
+    case RobotPhase::Place: return "place";
+    case RobotPhase::Release: return "release";
+    case RobotPhase::Idle: return "idle";
   }
   return "?";
 }
@@ -162,7 +162,7 @@ inline Vec3 move_toward(const RobotSim& sim, const ExpertOptions& o, const Vec3&
   return d;
 }
 
-inline ExpertDecision decision(const Vec3& delta, double gripper, MotionClass phase) {
+inline ExpertDecision decision(const Vec3& delta, double gripper, RobotPhase phase) {
   return {Action{delta, gripper}, phase};
 }
 
@@ -186,18 +186,18 @@ inline ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& o)
     // Place starts over the goal and keeps going once below the carry height.
     const bool placing = to_goal < 0.005 || (to_goal < 0.02 && ee.z() < o.carry_height - 0.005);
     if (placing) {
-      if ((ee - place).norm() < 0.003) return decision(Vec3::Zero(), 1.0, MotionClass::Release);
-      return decision(move_toward(sim, o, place, Priority::Horizontal), 0.0, MotionClass::Place);
+      if ((ee - place).norm() < 0.003) return decision(Vec3::Zero(), 1.0, RobotPhase::Release);
+      return decision(move_toward(sim, o, place, Priority::Horizontal), 0.0, RobotPhase::Place);
     }
     // Straight up until nearly at the carry height; carry climbs the rest first.
     if (ee.z() < o.carry_height - 0.02)
-      return decision(move_toward(sim, o, Vec3(ee.x(), ee.y(), o.carry_height)), 0.0, MotionClass::Lift);
-    return decision(move_toward(sim, o, over_goal, Priority::Vertical), 0.0, MotionClass::Carry);
+      return decision(move_toward(sim, o, Vec3(ee.x(), ee.y(), o.carry_height)), 0.0, RobotPhase::Lift);
+    return decision(move_toward(sim, o, over_goal, Priority::Vertical), 0.0, RobotPhase::Carry);
   }
 
   if (sim.success()) {
-    if (sim.opening() < 0.99) return decision(Vec3::Zero(), 1.0, MotionClass::Release);
-    return decision(Vec3::Zero(), 1.0, MotionClass::Idle);
+    if (sim.opening() < 0.99) return decision(Vec3::Zero(), 1.0, RobotPhase::Release);
+    return decision(Vec3::Zero(), 1.0, RobotPhase::Idle);
   }
 
   // Not holding and not done: (re)grasp the bowl where it is.
@@ -210,14 +210,14 @@ inline ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& o)
   // Wider tolerance once descending, so a perturbed step does not send the expert back up.
   const bool aligned = off_axis < (ee.z() < pre.z() - 0.005 ? 0.010 : 0.005);
   if (aligned && std::abs(ee.z() - grasp.z()) < 0.004) {
-    if (gap >= w - sim.physics().contact_slack) return decision(move_toward(sim, o, grasp), 0.0, MotionClass::Grasp);
-    return decision(Vec3::Zero(), 1.0, MotionClass::Reach);  // a missed grasp: open again
+    if (gap >= w - sim.physics().contact_slack) return decision(move_toward(sim, o, grasp), 0.0, RobotPhase::Grasp);
+    return decision(Vec3::Zero(), 1.0, RobotPhase::Reach);  // a missed grasp: open again
   }
   if (aligned && below_pre) {
-    if (gap < w + 0.01) return decision(Vec3::Zero(), 1.0, MotionClass::Reach);  // wait until open
-    return decision(move_toward(sim, o, grasp), 1.0, MotionClass::Reach);
+    if (gap < w + 0.01) return decision(Vec3::Zero(), 1.0, RobotPhase::Reach);  // wait until open
+    return decision(move_toward(sim, o, grasp), 1.0, RobotPhase::Reach);
   }
-  return decision(move_toward(sim, o, pre), 1.0, MotionClass::Reach);
+  return decision(move_toward(sim, o, pre), 1.0, RobotPhase::Reach);
 }
 
 inline RobotEpisode run_expert_episode(const RobotEpisodeConfig& config, uint64_t seed) {
@@ -232,7 +232,7 @@ inline RobotEpisode run_expert_episode(const RobotEpisodeConfig& config, uint64_
   int64_t idle = 0;
   for (int64_t t = 0; t < config.max_steps; ++t) {
     const ExpertDecision e = expert_decide(sim, o);
-    if (e.phase == MotionClass::Idle && ++idle > config.idle_steps) break;
+    if (e.phase == RobotPhase::Idle && ++idle > config.idle_steps) break;
     ep.states.push_back(sim.state());
     ep.proprio.push_back(sim.proprio());
     ep.actions.push_back(e.action);
@@ -246,10 +246,10 @@ inline RobotEpisode run_expert_episode(const RobotEpisodeConfig& config, uint64_
   return ep;
 }
 
-inline MotionClass interval_motion(const MotionClass* phases, int64_t k) {
-  int count[kMotionClasses] = {};
+inline RobotPhase interval_motion(const RobotPhase* phases, int64_t k) {
+  int count[kRobotPhases] = {};
   for (int64_t s = 0; s < k; ++s) ++count[static_cast<int>(phases[s])];
-  MotionClass best = phases[0];
+  RobotPhase best = phases[0];
   for (int64_t s = 0; s < k; ++s)
     if (count[static_cast<int>(phases[s])] > count[static_cast<int>(best)]) best = phases[s];
   return best;
