@@ -27,6 +27,7 @@
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
 
+#include "geolam/world/config_json.hpp"
 #include "geolam/gfm/frame_source.hpp"
 #include "geolam/gfm/gfm_io.hpp"
 #include "geolam/gfm/pretrain.hpp"
@@ -97,10 +98,7 @@ CLI::Validator positive_real() {
 }
 
 nlohmann::json read_json_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("--config: cannot open '" + path + "'");
-  auto j = nlohmann::json::parse(in, nullptr, false);
-  if (j.is_discarded()) throw std::runtime_error("--config: '" + path + "' is not valid JSON");
+  nlohmann::json j = geolam::config_json::read_file(path, "--config");
   if (!j.is_object()) throw std::runtime_error("--config: '" + path + "' must hold a JSON object");
   for (const auto& item : j.items())
     if (item.key() != "model" && item.key() != "train")

@@ -28,6 +28,7 @@
 #include <strata/core/parallel.hpp>
 #include <strata/train/progress.hpp>
 
+#include "geolam/world/config_json.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/teacher/clips.hpp"
 #include "geolam/teacher/synthetic_teacher.hpp"
@@ -124,17 +125,7 @@ void accumulate(const geolam::TeacherOutputs& o, Totals& tot) {
 
 int run(const Args& a) {
   geolam::TeacherConfig cfg;
-  if (!a.config.empty()) {
-    std::ifstream in(a.config);
-    if (!in) throw std::runtime_error("cannot open --config '" + a.config + "'");
-    nlohmann::json j;
-    try {
-      j = nlohmann::json::parse(in);
-    } catch (const nlohmann::json::exception& x) {
-      throw std::runtime_error("--config '" + a.config + "' is not valid JSON: " + x.what());
-    }
-    cfg = j.get<geolam::TeacherConfig>();
-  }
+  if (!a.config.empty()) cfg = geolam::config_json::read_file(a.config, "--config").get<geolam::TeacherConfig>();
   if (a.exact) {
     geolam::TeacherConfig e = geolam::TeacherConfig::exact();
     e.grid_h = cfg.grid_h;

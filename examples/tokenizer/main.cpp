@@ -31,6 +31,7 @@
 #include <strata/core/parallel.hpp>
 #include <strata/train/progress.hpp>
 
+#include "geolam/world/config_json.hpp"
 #include "geolam/teacher/teacher_file.hpp"
 #include "geolam/tokenizer/token_file.hpp"
 #include "geolam/tokenizer/tokenizer.hpp"
@@ -68,17 +69,7 @@ std::pair<int64_t, int64_t> parse_regions(const std::string& s) {
 // The config from --config, then the flags given on the command line.
 geolam::TokenizerConfig make_config(const Args& a, const CLI::App& app) {
   geolam::TokenizerConfig cfg;
-  if (!a.config.empty()) {
-    std::ifstream in(a.config);
-    if (!in) throw std::runtime_error("cannot open --config '" + a.config + "'");
-    nlohmann::json j;
-    try {
-      j = nlohmann::json::parse(in);
-    } catch (const nlohmann::json::exception& x) {
-      throw std::runtime_error("--config '" + a.config + "' is not valid JSON: " + x.what());
-    }
-    cfg = j.get<geolam::TokenizerConfig>();
-  }
+  if (!a.config.empty()) cfg = geolam::config_json::read_file(a.config, "--config").get<geolam::TokenizerConfig>();
   if (app.count("--regions")) std::tie(cfg.regions_h, cfg.regions_w) = parse_regions(a.regions);
   if (app.count("--alpha")) cfg.alpha = a.alpha;
   if (app.count("--beta")) cfg.beta = a.beta;

@@ -4,12 +4,23 @@
 // missing key keeps the default (a partial JSON edits the defaults).
 #include <nlohmann/json.hpp>
 #include <cstdint>
+#include <fstream>
 #include <limits>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
 
 namespace geolam::config_json {
+
+// The JSON document in the file at `path`; `what` names the option it came
+// from in the messages (e.g. "--config").
+inline nlohmann::json read_file(const std::string& path, const std::string& what) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(what + ": cannot open '" + path + "'");
+  nlohmann::json j = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded()) throw std::runtime_error(what + ": '" + path + "' is not valid JSON");
+  return j;
+}
 
 // Throws unless j is an object whose keys all appear in `known` (the
 // config's own to_json output).
