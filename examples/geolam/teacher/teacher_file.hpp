@@ -74,18 +74,6 @@ template <class... A>
   throw std::runtime_error(msg);
 }
 
-// A string read from a file, quoted for a message: at most 80 characters,
-// control bytes shown as '?', so a hostile value cannot flood or garble it.
-inline std::string show_untrusted(std::string_view s) {
-  std::string out = "'";
-  for (std::size_t i = 0; i < s.size() && i < 80; ++i) {
-    const auto c = static_cast<unsigned char>(s[i]);
-    out += (c < 0x20 || c == 0x7f) ? '?' : static_cast<char>(c);
-  }
-  if (s.size() > 80) out += "...";
-  return out + "'";
-}
-
 inline std::string shape_string(const std::vector<int64_t>& s) {
   std::string out = "[";
   for (std::size_t i = 0; i < s.size(); ++i) {
@@ -152,7 +140,7 @@ inline int64_t parse_dim(const std::string& where, const strata::io::Metadata& m
     if (ok) v = v * 10 + (c - '0');
   }
   if (!ok || v <= 0)
-    fail(where, "metadata '", key, "' is ", show_untrusted(s), ", not a positive integer");
+    fail(where, "metadata '", key, "' is ", strata::io::quote_untrusted(s), ", not a positive integer");
   return v;
 }
 
@@ -334,9 +322,9 @@ inline TeacherFile read_teacher(const strata::io::SafetensorsFile& f, const std:
   if (m.count("format") == 0)
     fail(where, "metadata has no 'format'; a teacher file says format = '", kTeacherFormat, "'");
   if (m.at("format") != kTeacherFormat)
-    fail(where, "format is ", show_untrusted(m.at("format")), ", expected '", kTeacherFormat, "'");
+    fail(where, "format is ", strata::io::quote_untrusted(m.at("format")), ", expected '", kTeacherFormat, "'");
   if (meta(where, m, "version") != std::to_string(kTeacherVersion))
-    fail(where, "version ", show_untrusted(m.at("version")), " is not supported (this reader knows ",
+    fail(where, "version ", strata::io::quote_untrusted(m.at("version")), " is not supported (this reader knows ",
          kTeacherVersion, ")");
   TeacherFile out;
   out.info.teacher = meta(where, m, "teacher");

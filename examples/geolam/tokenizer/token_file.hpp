@@ -66,7 +66,7 @@ inline std::pair<int64_t, int64_t> parse_grid(const std::string& where, const st
   };
   int64_t a = 0, b = 0;
   if (x == std::string::npos || !number(s.substr(0, x), &a) || !number(s.substr(x + 1), &b))
-    teacher_detail::fail(where, "metadata '", key, "' is ", teacher_detail::show_untrusted(s),
+    teacher_detail::fail(where, "metadata '", key, "' is ", strata::io::quote_untrusted(s),
                          ", expected ROWSxCOLS (e.g. 4x4)");
   return {a, b};
 }
@@ -176,9 +176,9 @@ inline TokenFile read_tokens(const strata::io::SafetensorsFile& f, const std::st
   const auto& m = f.metadata();
   if (m.count("format") == 0) fail(where, "metadata has no 'format'; a token file says format = '", kTokenFormat, "'");
   if (m.at("format") != kTokenFormat)
-    fail(where, "format is ", teacher_detail::show_untrusted(m.at("format")), ", expected '", kTokenFormat, "'");
+    fail(where, "format is ", strata::io::quote_untrusted(m.at("format")), ", expected '", kTokenFormat, "'");
   if (meta(where, m, "version") != std::to_string(kTokenVersion))
-    fail(where, "version ", teacher_detail::show_untrusted(m.at("version")), " is not supported (this reader knows ",
+    fail(where, "version ", strata::io::quote_untrusted(m.at("version")), " is not supported (this reader knows ",
          kTokenVersion, ")");
   TokenFile out;
   GeometryTokens& g = out.tokens;
@@ -193,7 +193,7 @@ inline TokenFile read_tokens(const strata::io::SafetensorsFile& f, const std::st
          g.config.regions_w);
   std::tie(g.grid_h, g.grid_w) = tokenizer_detail::parse_grid(where, "grid", meta(where, m, "grid"));
   if (meta(where, m, "channels") != tokenizer_detail::channel_list())
-    fail(where, "metadata 'channels' is ", teacher_detail::show_untrusted(m.at("channels")), ", expected '",
+    fail(where, "metadata 'channels' is ", strata::io::quote_untrusted(m.at("channels")), ", expected '",
          tokenizer_detail::channel_list(), "'");
   if (auto it = m.find("source"); it != m.end()) out.source = it->second;
   g.tokens = read_tensor<float>(where, f, "tokens");

@@ -112,7 +112,7 @@ inline std::string json_string(const std::string& s, const char* what) {
   try {
     return nlohmann::json(s).dump();  // same escaping as serde_json: \" \\ \b \f \n \r \t \u00xx, UTF-8 kept
   } catch (const nlohmann::json::exception&) {
-    throw ValueError(strata::detail::cat("save_safetensors: ", what, " ", show_name(s), " is not valid UTF-8"));
+    throw ValueError(strata::detail::cat("save_safetensors: ", what, " ", quote_untrusted(s), " is not valid UTF-8"));
   }
 }
 
@@ -126,14 +126,14 @@ inline Prepared prepare_safetensors(const std::vector<TensorEntry>& entries, con
   std::set<std::string_view> names;
   for (const auto& e : entries) {
     check<ValueError>(e.name != "__metadata__", "save_safetensors: '__metadata__' is reserved and cannot name a tensor");
-    check<ValueError>(names.insert(e.name).second, "save_safetensors: duplicate tensor name ", show_name(e.name));
+    check<ValueError>(names.insert(e.name).second, "save_safetensors: duplicate tensor name ", quote_untrusted(e.name));
     check<ShapeError>(e.shape.size() <= static_cast<std::size_t>(kMaxDims), "save_safetensors: tensor ",
-                      show_name(e.name), " has ", e.shape.size(), " dimensions; at most ", kMaxDims, " are supported");
+                      quote_untrusted(e.name), " has ", e.shape.size(), " dimensions; at most ", kMaxDims, " are supported");
     uint64_t numel = 0;
     check<ShapeError>(dims_fit(e.shape, file_dtype_size(e.dtype), &numel), "save_safetensors: tensor ",
-                      show_name(e.name), " has a negative or too large dimension");
+                      quote_untrusted(e.name), " has a negative or too large dimension");
     check<ShapeError>(numel * file_dtype_size(e.dtype) == e.bytes.size(), "save_safetensors: tensor ",
-                      show_name(e.name), " of ", numel, " ", file_dtype_name(e.dtype), " elements has ",
+                      quote_untrusted(e.name), " of ", numel, " ", file_dtype_name(e.dtype), " elements has ",
                       e.bytes.size(), " bytes");
     p.order.push_back(&e);
   }
@@ -248,7 +248,7 @@ class SafetensorsFile {
   const Metadata& metadata() const { return metadata_; }
   const SafetensorsInfo& info(const std::string& name) const {
     auto it = tensors_.find(name);
-    check<ValueError>(it != tensors_.end(), "safetensors: '", path_, "' has no tensor ", detail::show_name(name));
+    check<ValueError>(it != tensors_.end(), "safetensors: '", path_, "' has no tensor ", quote_untrusted(name));
     return it->second;
   }
   FileDtype dtype(const std::string& name) const { return info(name).dtype; }
@@ -270,7 +270,7 @@ class SafetensorsFile {
     check_dtype<T>(name, i, "view");
     std::byte* p = data_ + i.begin;
     check<IoError>(reinterpret_cast<uintptr_t>(p) % alignof(T) == 0, "safetensors: '", path_, "': tensor ",
-                   detail::show_name(name), " starts at byte ", data_offset() + i.begin,
+                   quote_untrusted(name), " starts at byte ", data_offset() + i.begin,
                    ", not aligned for its type; get<T>() reads a copy");
     std::size_t n = static_cast<std::size_t>(i.end - i.begin);
     if constexpr (std::is_same_v<T, bool>) detail::check_bool_bytes(p, n, what(name));
@@ -329,7 +329,7 @@ class SafetensorsFile {
   }
 
   std::string what(const std::string& name) const {
-    return strata::detail::cat("safetensors: '", path_, "': tensor ", detail::show_name(name));
+    return strata::detail::cat("safetensors: '", path_, "': tensor ", quote_untrusted(name));
   }
   template <Element T>
   void check_dtype(const std::string& name, const SafetensorsInfo& i, const char* op) const {
@@ -381,10 +381,10 @@ class SafetensorsFile {
     const std::string* prev = nullptr;
     for (const Span& s : spans) {
       if (s.begin < at)
-        fail("tensor ", detail::show_name(*s.name), " (bytes ", s.begin, "..", s.end, ") overlaps tensor ",
-             detail::show_name(*prev), " (ending at ", at, ")");
+        fail("tensor ", quote_untrusted(*s.name), " (bytes ", s.begin, "..", s.end, ") overlaps tensor ",
+             quote_untrusted(*prev), " (ending at ", at, ")");
       if (s.begin > at)
-        fail("the data buffer has a hole: bytes ", at, "..", s.begin, " before tensor ", detail::show_name(*s.name),
+        fail("the data buffer has a hole: bytes ", at, "..", s.begin, " before tensor ", quote_untrusted(*s.name),
              " belong to no tensor");
       at = s.end;
       prev = s.name;

@@ -31,10 +31,9 @@ struct SafetensorsInfo {
   uint64_t begin = 0, end = 0;  // relative to the data buffer
 };
 
-namespace detail {
-
-// Hostile names can be long or hold control bytes; messages show a tame prefix.
-inline std::string show_name(std::string_view s) {
+// A string read from a file, quoted for an error message: hostile values can
+// be long or hold control bytes, so at most 80 characters, control bytes as '?'.
+inline std::string quote_untrusted(std::string_view s) {
   std::string out = "'";
   for (std::size_t i = 0; i < s.size() && i < 80; ++i) {
     unsigned char c = static_cast<unsigned char>(s[i]);
@@ -43,6 +42,8 @@ inline std::string show_name(std::string_view s) {
   if (s.size() > 80) out += "...";
   return out + "'";
 }
+
+namespace detail {
 
 class SafetensorsHeaderSax {
  public:
@@ -91,7 +92,7 @@ class SafetensorsHeaderSax {
         if (field_ == Field::dtype) {
           auto d = file_dtype_from_name(s);
           if (!d)
-            return fail(where(), ": unknown or unsupported dtype ", show_name(s),
+            return fail(where(), ": unknown or unsupported dtype ", quote_untrusted(s),
                         " (strata reads F32, F64, BF16, F16, I64, I32, U8, BOOL)");
           info_.dtype = *d;
           have_dtype_ = true;
@@ -112,12 +113,12 @@ class SafetensorsHeaderSax {
           state_ = State::meta_open;
           return true;
         }
-        if (tensors_.count(k) != 0) return fail("the header names ", show_name(k), " twice");
+        if (tensors_.count(k) != 0) return fail("the header names ", quote_untrusted(k), " twice");
         name_ = std::move(k);
         state_ = State::entry_open;
         return true;
       case State::meta_key:
-        if (metadata_.count(k) != 0) return fail("__metadata__ has the key ", show_name(k), " twice");
+        if (metadata_.count(k) != 0) return fail("__metadata__ has the key ", quote_untrusted(k), " twice");
         key_ = std::move(k);
         state_ = State::meta_value;
         return true;
@@ -198,14 +199,14 @@ class SafetensorsHeaderSax {
     if (error_.empty()) error_ = strata::detail::cat(std::forward<A>(a)...);
     return false;  // stops the parse
   }
-  std::string where() const { return "tensor " + show_name(name_); }
+  std::string where() const { return "tensor " + quote_untrusted(name_); }
 
   // A scalar value (or the opening of a container, `what`) where the state expects something.
   bool scalar(const char* what) {
     switch (state_) {
       case State::root: return fail("the header must be a JSON object, got ", what);
       case State::meta_open: return fail("__metadata__ must be an object of strings, got ", what);
-      case State::meta_value: return fail("__metadata__ value of ", show_name(key_), " must be a string, got ", what);
+      case State::meta_value: return fail("__metadata__ value of ", quote_untrusted(key_), " must be a string, got ", what);
       case State::entry_open: return fail(where(), ": entry must be an object, got ", what);
       case State::field_value:
         switch (field_) {
