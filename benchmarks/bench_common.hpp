@@ -9,7 +9,7 @@
 #include <benchmark/benchmark.h>
 #include <omp.h>
 
-#if defined(__FMA__) && defined(__AVX2__)
+#if defined(__AVX512F__) || (defined(__FMA__) && defined(__AVX2__))
 #include <immintrin.h>
 #endif
 
@@ -18,9 +18,12 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <map>
 #include <memory>
 #include <string>
+
+#include <sys/resource.h>
 
 namespace strata_bench {
 
@@ -42,12 +45,56 @@ namespace detail {
 // Independent accumulators: more than FMA latency x FMA ports (5 x 2 on Zen,
 // 4 x 2 on Intel), so the loop is throughput-bound, not latency-bound.
 inline constexpr int kAccumulators = 12;
+// The widest FMA the kernels of this build may use (they compile for the same
+// -march): the peak must be of that width, or an AVX-512 kernel would be
+// measured against half of what the machine does.
+#if defined(__AVX512F__)
+inline constexpr int kLanes = 16;  // floats per 512-bit register
+inline constexpr const char* kFmaIsa = "avx512";
+#elif defined(__FMA__) && defined(__AVX2__)
 inline constexpr int kLanes = 8;  // floats per 256-bit register
+inline constexpr const char* kFmaIsa = "avx2";
+#else
+inline constexpr int kLanes = 8;
+inline constexpr const char* kFmaIsa = "portable";
+#endif
 
 // `iters` rounds of kAccumulators x kLanes fused multiply-adds (2 flops each);
 // returns a value derived from every accumulator so none is optimized away.
 inline float fma_kernel(int64_t iters, float mul, float add) {
-#if defined(__FMA__) && defined(__AVX2__)
+#if defined(__AVX512F__)
+  // As the AVX2 loop below, one 512-bit register per accumulator.
+  __m512 a0 = _mm512_set1_ps(0), a1 = _mm512_set1_ps(1), a2 = _mm512_set1_ps(2), a3 = _mm512_set1_ps(3);
+  __m512 a4 = _mm512_set1_ps(4), a5 = _mm512_set1_ps(5), a6 = _mm512_set1_ps(6), a7 = _mm512_set1_ps(7);
+  __m512 a8 = _mm512_set1_ps(8), a9 = _mm512_set1_ps(9), a10 = _mm512_set1_ps(10), a11 = _mm512_set1_ps(11);
+  static_assert(kAccumulators == 12, "fma_kernel: one named register per accumulator");
+  const __m512 b = _mm512_set1_ps(mul);
+  const __m512 c = _mm512_set1_ps(add);
+  for (int64_t i = 0; i < iters; ++i) {
+    a0 = _mm512_fmadd_ps(a0, b, c);
+    a1 = _mm512_fmadd_ps(a1, b, c);
+    a2 = _mm512_fmadd_ps(a2, b, c);
+    a3 = _mm512_fmadd_ps(a3, b, c);
+    a4 = _mm512_fmadd_ps(a4, b, c);
+    a5 = _mm512_fmadd_ps(a5, b, c);
+    a6 = _mm512_fmadd_ps(a6, b, c);
+    a7 = _mm512_fmadd_ps(a7, b, c);
+    a8 = _mm512_fmadd_ps(a8, b, c);
+    a9 = _mm512_fmadd_ps(a9, b, c);
+    a10 = _mm512_fmadd_ps(a10, b, c);
+    a11 = _mm512_fmadd_ps(a11, b, c);
+  }
+  __m512 s = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(a0, a1), _mm512_add_ps(a2, a3)),
+                           _mm512_add_ps(_mm512_add_ps(a4, a5), _mm512_add_ps(a6, a7)));
+  s = _mm512_add_ps(s, _mm512_add_ps(_mm512_add_ps(a8, a9), _mm512_add_ps(a10, a11)));
+  // A store and a scalar sum, not _mm512_reduce_add_ps: GCC 12's header
+  // version of that trips -Wuninitialized (_mm256_undefined_pd).
+  alignas(64) float out[kLanes];
+  _mm512_store_ps(out, s);
+  float r = 0;
+  for (float v : out) r += v;
+  return r;
+#elif defined(__FMA__) && defined(__AVX2__)
   // Named registers, not an array: at -O2 GCC keeps an array of __m256 in
   // memory, and the store-to-load latency would hide the FMA throughput.
   __m256 a0 = _mm256_set1_ps(0), a1 = _mm256_set1_ps(1), a2 = _mm256_set1_ps(2), a3 = _mm256_set1_ps(3);
@@ -230,6 +277,10 @@ struct Limits {
 };
 
 inline void measure_limits(Limits which) {
+  if (which.fma) {
+    benchmark::AddCustomContext("fma_peak_isa", detail::kFmaIsa);
+    std::fprintf(stderr, "strata_bench: FMA peak measured with %s registers\n", detail::kFmaIsa);
+  }
   for (int t : {1, 2}) {
     if (which.fma) {
       double p = fma_peak_gflops(t);
@@ -348,17 +399,74 @@ T op_chain(T y, const T& c, int n, Add add, Mul mul) {
 
 }  // namespace strata_bench
 
-// main() for a benchmark binary: measures the requested limits first (before
-// any benchmark, so none of them is disturbed), registers the Machine/*
-// benchmarks, then runs.
-#define STRATA_BENCH_MAIN(...)                                      \
-  int main(int argc, char** argv) {                                 \
-    ::benchmark::Initialize(&argc, argv);                           \
-    if (::benchmark::ReportUnrecognizedArguments(argc, argv)) return 1; \
-    ::strata_bench::Limits limits{__VA_ARGS__};                     \
-    ::strata_bench::measure_limits(limits);                         \
-    ::strata_bench::register_limit_benchmarks(limits);              \
-    ::benchmark::RunSpecifiedBenchmarks();                          \
-    ::benchmark::Shutdown();                                        \
-    return 0;                                                       \
+namespace strata_bench {
+
+// A field of /proc/self/status in MiB ("VmHWM" = peak resident set size,
+// "VmRSS" = current); -1 where the file is not there (not Linux).
+inline double proc_status_mib(const char* field) {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (f == nullptr) return -1;
+  char line[256];
+  double kib = -1;
+  const std::size_t len = std::strlen(field);
+  while (std::fgets(line, sizeof line, f) != nullptr)
+    if (std::strncmp(line, field, len) == 0 && line[len] == ':') {
+      kib = std::strtod(line + len + 1, nullptr);
+      break;
+    }
+  std::fclose(f);
+  return kib < 0 ? -1 : kib / 1024.0;
+}
+
+// --rss: peak resident memory of this process, for one case per process
+// (scripts/bench_rss runs each case alone with --benchmark_filter). Printed
+// after the run as the resident size before any benchmark ran (libraries
+// loaded, limits measured) and the peak (VmHWM, and getrusage's ru_maxrss).
+// True in a --rss run: peers skip their start-up cross-checks then, so the
+// peak is the benchmarked case's.
+inline bool& rss_mode() {
+  static bool on = false;
+  return on;
+}
+
+inline bool take_rss_flag(int& argc, char** argv) {
+  bool found = false;
+  int out = 1;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--rss") == 0) found = true;
+    else argv[out++] = argv[i];
   }
+  argc = out;
+  return found;
+}
+
+inline void print_rss(double start_mib) {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  std::printf("rss: start-up %.1f MiB, peak (VmHWM) %.1f MiB, ru_maxrss %.1f MiB\n", start_mib,
+              proc_status_mib("VmHWM"), static_cast<double>(ru.ru_maxrss) / 1024.0);
+}
+
+// main() of a benchmark binary: measures the requested limits first (before
+// any benchmark, so none of them is disturbed), runs `setup` (a peer's
+// start-up report), registers the Machine/* benchmarks (not with --rss, whose
+// peak should be the selected case's alone), then runs.
+inline int run_main(int argc, char** argv, Limits limits, void (*setup)() = nullptr) {
+  rss_mode() = take_rss_flag(argc, argv);
+  const bool rss = rss_mode();
+  ::benchmark::Initialize(&argc, argv);
+  if (::benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  measure_limits(limits);
+  if (setup != nullptr) setup();
+  if (!rss) register_limit_benchmarks(limits);
+  const double start_mib = proc_status_mib("VmRSS");
+  ::benchmark::RunSpecifiedBenchmarks();
+  ::benchmark::Shutdown();
+  if (rss) print_rss(start_mib);
+  return 0;
+}
+
+}  // namespace strata_bench
+
+#define STRATA_BENCH_MAIN(...) \
+  int main(int argc, char** argv) { return ::strata_bench::run_main(argc, argv, ::strata_bench::Limits{__VA_ARGS__}); }

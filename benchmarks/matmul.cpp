@@ -1,12 +1,16 @@
 // fp32 matrix products: strata::matmul against the GEMM kernel it dispatches
-// to (strata::detail::gemm, called directly on preallocated buffers), at
-// square sizes and two attention-like shapes, on 1 and 2 threads. GFLOP/s and
-// pct_peak (percent of the FMA peak measured by this binary for the same
-// thread count). The overhead of strata::matmul over the kernel (tensor
-// checks, dispatch, output allocation) is measured by MatmulOverGemm, which
-// alternates the two calls in one loop so a load change hits both alike.
+// to (strata::detail::gemm, called directly on preallocated buffers) and
+// against Eigen's own product (Eigen's GEMM with Eigen's threads) on the same
+// shapes: squares, attention-like and transformer-layer shapes, and batches of
+// small products (strata::bmm against a loop of Eigen products), on 1 and 2
+// threads. GFLOP/s and pct_peak (percent of the FMA peak measured by this
+// binary for the same thread count). The overhead of strata::matmul over the
+// kernel (tensor checks, dispatch, output allocation) is measured by
+// MatmulOverGemm, which alternates the two calls in one loop so a load change
+// hits both alike.
 #include <strata/strata.hpp>
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <string>
 #include <vector>
@@ -58,6 +62,81 @@ void bm_gemm(benchmark::State& st, Shape3 s, int threads) {
   strata_bench::set_flops(st, flops(s), timer.seconds(), strata_bench::fma_peak_gflops(threads));
 }
 
+using EigenMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+// Eigen's product C = A·B on row-major matrices, Eigen's threads set to
+// `threads` (strata keeps them at 1 and splits GEMM itself).
+void bm_eigen(benchmark::State& st, Shape3 s, int threads) {
+  strata::set_num_threads(threads);
+  Eigen::setNbThreads(threads);
+  EigenMat a = EigenMat::Random(s.m, s.k), b = EigenMat::Random(s.k, s.n), c = EigenMat::Zero(s.m, s.n);
+  c.noalias() = a * b;  // warm-up: Eigen's blocking buffers
+  strata_bench::WallTimer timer;
+  for (auto _ : st) {
+    timer.start();
+    c.noalias() = a * b;
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+    timer.stop();
+  }
+  Eigen::setNbThreads(1);
+  strata_bench::set_flops(st, flops(s), timer.seconds(), strata_bench::fma_peak_gflops(threads));
+}
+
+// `batch` independent products [m x k] . [k x n], as attention heads.
+struct Batched {
+  int64_t batch;
+  Shape3 s;
+};
+
+void bm_bmm(benchmark::State& st, Batched b, int threads) {
+  strata::set_num_threads(threads);
+  strata::Generator gen(1);
+  Tensor<float> x = strata::randn<float>({b.batch, b.s.m, b.s.k}, gen);
+  Tensor<float> y = strata::randn<float>({b.batch, b.s.k, b.s.n}, gen);
+  { Tensor<float> warm = strata::bmm(x, y); }
+  strata_bench::WallTimer timer;
+  for (auto _ : st) {
+    timer.start();
+    Tensor<float> z = strata::bmm(x, y);
+    benchmark::DoNotOptimize(z.data());
+    benchmark::ClobberMemory();
+    timer.stop();
+  }
+  strata_bench::set_flops(st, static_cast<double>(b.batch) * flops(b.s), timer.seconds(),
+                          strata_bench::fma_peak_gflops(threads));
+}
+
+// The same batch as a loop of Eigen products, spread over the threads by
+// OpenMP (each product on one thread, as Eigen gives no batched GEMM).
+void bm_eigen_batched(benchmark::State& st, Batched b, int threads) {
+  strata::set_num_threads(threads);
+  std::vector<EigenMat> xs, ys, zs;
+  for (int64_t i = 0; i < b.batch; ++i) {
+    xs.push_back(EigenMat::Random(b.s.m, b.s.k));
+    ys.push_back(EigenMat::Random(b.s.k, b.s.n));
+    zs.push_back(EigenMat::Zero(b.s.m, b.s.n));
+  }
+  auto run = [&] {
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (int64_t i = 0; i < b.batch; ++i) {
+      auto u = static_cast<std::size_t>(i);
+      zs[u].noalias() = xs[u] * ys[u];
+    }
+  };
+  run();
+  strata_bench::WallTimer timer;
+  for (auto _ : st) {
+    timer.start();
+    run();
+    benchmark::DoNotOptimize(zs.data());
+    benchmark::ClobberMemory();
+    timer.stop();
+  }
+  strata_bench::set_flops(st, static_cast<double>(b.batch) * flops(b.s), timer.seconds(),
+                          strata_bench::fma_peak_gflops(threads));
+}
+
 // strata::matmul and the direct gemm call alternated within one loop, so
 // both see the same machine load: overhead_pct compares their fastest calls
 // (the estimate least disturbed by preemption), overhead_pct_median the
@@ -96,12 +175,14 @@ std::string shape_name(const Shape3& s) {
   return strata_bench::cat(std::to_string(s.m), "x", std::to_string(s.k), "x", std::to_string(s.n));
 }
 
-// Registered in a loop so each (shape, threads) has Matmul then Gemm adjacent.
+// Registered in a loop so each (shape, threads) has Matmul, Gemm and Eigen adjacent.
 const bool registered = [] {
   std::vector<Shape3> shapes;
   for (int64_t d : {64, 128, 256, 512, 1024, 2048}) shapes.push_back({d, d, d});
   shapes.push_back({1024, 64, 1024});  // attention scores: Q[1024x64] . K^T[64x1024]
   shapes.push_back({1024, 1024, 64});  // attention output: P[1024x1024] . V[1024x64]
+  shapes.push_back({2048, 128, 384});  // transformer layer, 2048 tokens of width 128: QKV projection
+  shapes.push_back({2048, 384, 128});  // ... and a projection back from 3x the width
   for (const Shape3& s : shapes) {
     for (int t : {1, 2}) {
       std::string suffix = strata_bench::cat("/", shape_name(s), "/threads:", std::to_string(t));
@@ -111,9 +192,26 @@ const bool registered = [] {
       benchmark::RegisterBenchmark(strata_bench::cat("Gemm", suffix).c_str(), bm_gemm, s, t)
           ->UseRealTime()
           ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("Eigen", suffix).c_str(), bm_eigen, s, t)
+          ->UseRealTime()
+          ->Unit(benchmark::kMicrosecond);
       benchmark::RegisterBenchmark(strata_bench::cat("MatmulOverGemm", suffix).c_str(), bm_overhead, s, t)
           ->UseRealTime()
           ->MinTime(1.0)
+          ->Unit(benchmark::kMicrosecond);
+    }
+  }
+  // Attention-like batches whose single products are too small to split.
+  const Batched batches[] = {{64, {64, 64, 64}}, {32, {128, 64, 128}}, {16, {256, 64, 256}}, {16, {256, 256, 64}}};
+  for (const Batched& b : batches) {
+    for (int t : {1, 2}) {
+      std::string suffix =
+          strata_bench::cat("/", std::to_string(b.batch), "x", shape_name(b.s), "/threads:", std::to_string(t));
+      benchmark::RegisterBenchmark(strata_bench::cat("Bmm", suffix).c_str(), bm_bmm, b, t)
+          ->UseRealTime()
+          ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("EigenBatched", suffix).c_str(), bm_eigen_batched, b, t)
+          ->UseRealTime()
           ->Unit(benchmark::kMicrosecond);
     }
   }

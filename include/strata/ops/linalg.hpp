@@ -1,8 +1,7 @@
 #pragma once
-// Matrix products: the GEMM kernel (Eigen inside fixed M/N blocks), matmul
-// with torch.matmul semantics, bmm and linear. Backward rules are matmuls
-// themselves, so double backward works.
-#include <Eigen/Core>
+// Matrix products: matmul with torch.matmul semantics, bmm and linear, on
+// the GEMM kernel of gemm.hpp. Backward rules are matmuls themselves, so
+// double backward works.
 #include <algorithm>
 #include <array>
 #include <cstdint>
@@ -12,77 +11,12 @@
 #include "../core/parallel.hpp"
 #include "../core/tensor.hpp"
 #include "elementwise.hpp"
+#include "gemm.hpp"
 #include "reduce.hpp"
 
 namespace strata {
 
 namespace detail {
-
-// One block of C = alpha·op(A)·op(B) + beta·C, computed by Eigen on the
-// calling thread. Pointers are already offset to the block.
-template <class T>
-void gemm_block(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, const T* a, int64_t lda,
-                const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
-  using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  using Stride = Eigen::OuterStride<>;
-  using ConstMap = Eigen::Map<const Mat, 0, Stride>;
-  Eigen::Map<Mat, 0, Stride> C(c, m, n, Stride(ldc));
-  // beta == 0 must not read C (it may be uninitialized, even NaN), as in BLAS.
-  if (beta == T(0)) C.setZero();
-  else if (beta != T(1)) C *= beta;
-  if (k == 0 || alpha == T(0)) return;
-  if (!trans_a && !trans_b)
-    C.noalias() += alpha * ConstMap(a, m, k, Stride(lda)) * ConstMap(b, k, n, Stride(ldb));
-  else if (trans_a && !trans_b)
-    C.noalias() += alpha * ConstMap(a, k, m, Stride(lda)).transpose() * ConstMap(b, k, n, Stride(ldb));
-  else if (!trans_a && trans_b)
-    C.noalias() += alpha * ConstMap(a, m, k, Stride(lda)) * ConstMap(b, n, k, Stride(ldb)).transpose();
-  else
-    C.noalias() +=
-        alpha * ConstMap(a, k, m, Stride(lda)).transpose() * ConstMap(b, n, k, Stride(ldb)).transpose();
-}
-
-// Block sizes of the M/N split. They depend on (m, n, k) only, so every
-// element of C is computed by the same Eigen call, with the same rounding,
-// whatever the thread count. K is never split.
-struct GemmBlocks {
-  int64_t bm, bn;
-};
-inline GemmBlocks gemm_blocks(int64_t m, int64_t n, int64_t k) {
-  constexpr int64_t kSmall = 64 * 64 * 64;
-  if (m * n * k < kSmall) return {std::max<int64_t>(m, 1), std::max<int64_t>(n, 1)};
-  auto ceil_div = [](int64_t a, int64_t b) { return (a + b - 1) / b; };
-  // Row panels of at most 256 rows, full width up to 1024 columns: big
-  // enough that Eigen's packing of B per panel costs little. An even number
-  // of panels balances two threads; small-M products are cut into column
-  // panels instead, so that there are a few blocks to share.
-  int64_t rb = ceil_div(m, 256);
-  if (rb > 1 && rb % 2 == 1) ++rb;
-  int64_t cb = n > 1024 ? ceil_div(n, 512) : 1;
-  if (rb * cb < 4 && n >= 256) cb = std::max(cb, std::min(ceil_div(n, 128), ceil_div(4, rb)));
-  if (rb * cb < 2 && m >= 64) rb = 2;
-  int64_t bm = std::min(m, ceil_div(ceil_div(m, rb), 8) * 8), bn = std::min(n, ceil_div(ceil_div(n, cb), 8) * 8);
-  return {std::max<int64_t>(bm, 1), std::max<int64_t>(bn, 1)};
-}
-
-// Row-major C[m,n] = alpha·op(A)·op(B) + beta·C. op(A) is m×k: A is stored
-// m×k (row stride lda) or, with trans_a, k×m. Likewise op(B) is k×n.
-template <class T>
-void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, const T* a, int64_t lda,
-          const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
-  if (m <= 0 || n <= 0) return;
-  GemmBlocks bl = gemm_blocks(m, n, k);
-  int64_t mb = (m + bl.bm - 1) / bl.bm, nb = (n + bl.bn - 1) / bl.bn;
-  parallel_for(mb * nb, 1, [&](int64_t lo, int64_t hi) {
-    for (int64_t t = lo; t < hi; ++t) {
-      int64_t i0 = (t / nb) * bl.bm, j0 = (t % nb) * bl.bn;
-      int64_t bm = std::min(bl.bm, m - i0), bn = std::min(bl.bn, n - j0);
-      const T* pa = trans_a ? a + i0 : a + i0 * lda;
-      const T* pb = trans_b ? b + j0 * ldb : b + j0;
-      gemm_block(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc);
-    }
-  });
-}
 
 // How GEMM can read the last two dims of a tensor without a copy.
 struct MatrixLayout {
@@ -139,14 +73,17 @@ Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
     }
     gemm<T>(la.trans, lb.trans, n, m, k, T(1), pa + oa, la.ld, pb + ob, lb.ld, T(0), po + i * n * m, m);
   };
-  // Matrices big enough to be split run one after another, each gemm using
-  // the threads; smaller ones spread over the batch (each gemm then runs
-  // serially, with the same blocks, so the result does not change).
-  GemmBlocks bl = gemm_blocks(n, m, k);
+  // A batch is spread over the threads, each gemm running serially (with
+  // the same blocks, so the result does not change). Products that gemm
+  // splits anyway run one after another, each using the threads, when the
+  // batch is too short to share evenly. The choice changes the speed only.
+  GemmBlocks bl = gemm_blocks<T>(n, m, k);
   int64_t blocks = ((n + bl.bm - 1) / bl.bm) * ((m + bl.bn - 1) / bl.bn);
   int64_t work = std::max<int64_t>(1, n * m * std::max<int64_t>(k, 1));
   int64_t grain = std::max<int64_t>(1, (int64_t{64} * 64 * 64) / work);
-  if (count == 1 || blocks >= 4 || grain >= count) {
+  int64_t threads = get_num_threads();
+  bool split_each = blocks >= 2 && count % threads != 0 && count < 4 * threads;
+  if (count == 1 || split_each || grain >= count) {
     for (int64_t i = 0; i < count; ++i) one(i);
   } else {
     parallel_for(count, grain, [&](int64_t lo, int64_t hi) {

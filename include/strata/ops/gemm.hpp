@@ -1,0 +1,254 @@
+#pragma once
+// GEMM, the kernel under matmul, bmm, linear and their backward passes:
+// row-major C[m,n] = alpha·op(A)·op(B) + beta·C.
+//
+// fp32 on AVX2/AVX-512 builds runs Strata's own packed, register-blocked
+// micro-kernel (gemm_kernels.hpp) in the BLIS/GotoBLAS loop nest; double,
+// bfloat16, the portable build and matrix-vector shapes run Eigen. Either
+// way C is cut into blocks whose sizes depend on (m, n, k) only, spread over
+// the threads, and K is never split across threads, so results are bitwise
+// the same for any thread count.
+#include <Eigen/Core>
+#include <algorithm>
+#include <atomic>
+#include <cstdint>
+#include <cstdlib>
+#include <memory>
+#include <new>
+#include <type_traits>
+
+#include "../core/parallel.hpp"
+#include "gemm_kernels.hpp"
+
+namespace strata::detail {
+
+// One block of C = alpha·op(A)·op(B) + beta·C, computed by Eigen on the
+// calling thread. Pointers are already offset to the block.
+template <class T>
+void gemm_block(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, const T* a, int64_t lda,
+                const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
+  using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using Stride = Eigen::OuterStride<>;
+  using ConstMap = Eigen::Map<const Mat, 0, Stride>;
+  Eigen::Map<Mat, 0, Stride> C(c, m, n, Stride(ldc));
+  // beta == 0 must not read C (it may be uninitialized, even NaN), as in BLAS.
+  if (beta == T(0)) C.setZero();
+  else if (beta != T(1)) C *= beta;
+  if (k == 0 || alpha == T(0)) return;
+  if (!trans_a && !trans_b)
+    C.noalias() += alpha * ConstMap(a, m, k, Stride(lda)) * ConstMap(b, k, n, Stride(ldb));
+  else if (trans_a && !trans_b)
+    C.noalias() += alpha * ConstMap(a, k, m, Stride(lda)).transpose() * ConstMap(b, k, n, Stride(ldb));
+  else if (!trans_a && trans_b)
+    C.noalias() += alpha * ConstMap(a, m, k, Stride(lda)) * ConstMap(b, n, k, Stride(ldb)).transpose();
+  else
+    C.noalias() +=
+        alpha * ConstMap(a, k, m, Stride(lda)).transpose() * ConstMap(b, n, k, Stride(ldb)).transpose();
+}
+
+// The M/N split of C into blocks that the threads share.
+struct GemmBlocks {
+  int64_t bm, bn;
+};
+
+inline int64_t gemm_ceil_div(int64_t a, int64_t b) { return (a + b - 1) / b; }
+inline int64_t gemm_round_up(int64_t a, int64_t b) { return gemm_ceil_div(a, b) * b; }
+
+// Blocks of the Eigen path: every element of C is computed by the same Eigen
+// call, with the same rounding, whatever the thread count.
+inline GemmBlocks eigen_gemm_blocks(int64_t m, int64_t n, int64_t k) {
+  constexpr int64_t kSmall = 64 * 64 * 64;
+  if (m * n * k < kSmall) return {std::max<int64_t>(m, 1), std::max<int64_t>(n, 1)};
+  // Row panels of at most 256 rows, full width up to 1024 columns: big
+  // enough that Eigen's packing of B per panel costs little. An even number
+  // of panels balances two threads; small-M products are cut into column
+  // panels instead, so that there are a few blocks to share.
+  int64_t rb = gemm_ceil_div(m, 256);
+  if (rb > 1 && rb % 2 == 1) ++rb;
+  int64_t cb = n > 1024 ? gemm_ceil_div(n, 512) : 1;
+  if (rb * cb < 4 && n >= 256) cb = std::max(cb, std::min(gemm_ceil_div(n, 128), gemm_ceil_div(4, rb)));
+  if (rb * cb < 2 && m >= 64) rb = 2;
+  int64_t bm = std::min(m, gemm_round_up(gemm_ceil_div(m, rb), 8));
+  int64_t bn = std::min(n, gemm_round_up(gemm_ceil_div(n, cb), 8));
+  return {std::max<int64_t>(bm, 1), std::max<int64_t>(bn, 1)};
+}
+
+#if defined(STRATA_GEMM_PACKED_F32)
+namespace gemm_f32 {
+
+// Matrix-vector shapes stay on Eigen's GEMV: a micro-tile would compute 1 of
+// its kMR rows or kNR columns.
+inline bool use_packed(int64_t m, int64_t n) { return m > 1 && n > 1; }
+
+// Tasks: row blocks of at most kMC rows (whole micro-panels), full width.
+// Products of at least kSplitWork multiply-adds get at least two tasks, an
+// even number so that two cores share them evenly, cut along the longer
+// side of C (a row split packs B once per task, a column split A).
+inline GemmBlocks blocks(int64_t m, int64_t n, int64_t k) {
+  constexpr int64_t kSplitWork = int64_t{1} << 20;  // ~10 µs on one core: well above a fork/join
+  int64_t rb = gemm_ceil_div(m, Isa::kMC), cb = 1;
+  if (rb == 1 && m * n * std::max<int64_t>(k, 1) >= kSplitWork) {
+    if (m >= n && m >= 2 * kMR) rb = 2;
+    else if (n >= 2 * kNR) cb = 2;
+    else if (m >= 2 * kMR) rb = 2;
+  }
+  if (rb > 1 && rb % 2 == 1) ++rb;
+  return {std::min(m, gemm_round_up(gemm_ceil_div(m, rb), kMR)), std::min(n, gemm_round_up(gemm_ceil_div(n, cb), kNR))};
+}
+
+// Equal blocks of at most `max` (a multiple of `unit`) covering `len`: for K
+// the block boundaries, and so the rounding, depend on k only.
+inline int64_t block_step(int64_t len, int64_t max, int64_t unit) {
+  return gemm_round_up(gemm_ceil_div(len, gemm_ceil_div(len, max)), unit);
+}
+
+// Grow-only, 64-byte aligned scratch; one per thread, so packing never
+// allocates (or first-touches fresh pages) in the steady state.
+class PackBuffer {
+ public:
+  // nullptr if the memory cannot be had (the caller is inside a parallel region).
+  float* get(int64_t floats) noexcept {
+    if (floats > capacity_) {
+      void* p = nullptr;
+      if (posix_memalign(&p, 64, static_cast<std::size_t>(floats) * sizeof(float)) != 0) return nullptr;
+      data_.reset(static_cast<float*>(p));
+      capacity_ = floats;
+    }
+    return data_.get();
+  }
+
+ private:
+  struct Free {
+    void operator()(float* p) const noexcept { std::free(p); }
+  };
+  std::unique_ptr<float, Free> data_;
+  int64_t capacity_ = 0;
+};
+
+struct PackBuffers {
+  PackBuffer a, b;
+};
+inline PackBuffers& pack_buffers() {
+  thread_local PackBuffers buffers;
+  return buffers;
+}
+
+// op(B)[pc.., jc..] (kc×nc) into kNR-column panels at dst, panel j at + j·kc.
+inline void pack_b_block(bool trans_b, const float* b, int64_t ldb, int64_t pc, int64_t kc, int64_t jc, int64_t nc,
+                         float* dst) noexcept {
+  if (trans_b) {
+    for (int64_t j = 0; j < nc; j += kNR)
+      pack_transpose<kNR>(b + (jc + j) * ldb + pc, ldb, static_cast<int>(std::min<int64_t>(kNR, nc - j)), kc,
+                          dst + j * kc);
+  } else {
+    pack_rows<kNR>(b + pc * ldb + jc, ldb, nc, kc, dst);
+  }
+}
+
+// One task, C[m×n] with m <= kMC, on the calling thread: the GotoBLAS loop
+// nest. Per K block and column block of kNC, op(B) is packed whole (it
+// stays in L2) and each A micro-panel (in L1) sweeps it. Each task packs
+// its own op(B) blocks: packing a block is also what brings it into this
+// core's L2 (one op(B) packed once and shared by the threads measured 5 to
+// 10 % slower on 1024³, its blocks then coming from L3). A panels are packed at the first
+// column block and kept for the others; one stored plain is packed just
+// before its first use, so the kernel finds it in L1. Returns false when the
+// pack buffers cannot be allocated (C is then partly written).
+inline bool task(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
+                 int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) noexcept {
+  const int64_t kc_step = block_step(k, Isa::kKC, 1);
+  const int64_t nc_step = block_step(n, Isa::kNC, kNR);
+  PackBuffers& bufs = pack_buffers();
+  float* ap = bufs.a.get(gemm_round_up(m, kMR) * kc_step + kPackSlack);
+  float* bp = bufs.b.get(gemm_round_up(std::min(n, nc_step), kNR) * kc_step + kPackSlack);
+  if (!ap || !bp) return false;
+  const MicroTile full_tile = &micro_tile<kMR, Isa::kNV>;
+  for (int64_t pc = 0; pc < k; pc += kc_step) {
+    const int64_t kc = std::min(kc_step, k - pc);
+    const float beta_k = pc == 0 ? beta : 1.0f;  // later K blocks add to C
+    for (int64_t jc = 0; jc < n; jc += nc_step) {
+      const int64_t nc = std::min(nc_step, n - jc);
+      pack_b_block(trans_b, b, ldb, pc, kc, jc, nc, bp);
+      if (jc == 0 && trans_a) pack_rows<kMR>(a + pc * lda, lda, m, kc, ap);
+      for (int64_t i = 0; i < m; i += kMR) {
+        const int rows = static_cast<int>(std::min<int64_t>(kMR, m - i));
+        float* api = ap + i * kc;
+        if (jc == 0 && !trans_a) pack_transpose<kMR>(a + i * lda + pc, lda, rows, kc, api);
+        float* ci = c + i * ldc + jc;
+        for (int64_t j = 0; j < nc; j += kNR) {
+          const int cols = static_cast<int>(std::min<int64_t>(kNR, nc - j));
+          MicroTile tile = rows == kMR && cols == kNR ? full_tile : micro_tile_for(rows, cols > kLanes ? 2 : 1);
+          tile(kc, api, bp + j * kc, ci + j, ldc, cols, alpha, beta_k);
+        }
+      }
+    }
+  }
+  return true;
+}
+
+// C = beta·C without reading C when beta == 0 (k == 0 or alpha == 0).
+inline void scale(int64_t m, int64_t n, float beta, float* c, int64_t ldc) {
+  for (int64_t i = 0; i < m; ++i)
+    for (int64_t j = 0; j < n; ++j) c[i * ldc + j] = beta == 0.0f ? 0.0f : beta * c[i * ldc + j];
+}
+
+inline void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
+                 int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+  if (k == 0 || alpha == 0.0f) return scale(m, n, beta, c, ldc);
+  GemmBlocks bl = blocks(m, n, k);
+  int64_t mb = gemm_ceil_div(m, bl.bm), nb = gemm_ceil_div(n, bl.bn);
+  std::atomic<bool> failed{false};
+  parallel_for(mb * nb, 1, [&](int64_t lo, int64_t hi) {
+    for (int64_t t = lo; t < hi; ++t) {
+      int64_t i0 = (t / nb) * bl.bm, j0 = (t % nb) * bl.bn;
+      int64_t bm = std::min(bl.bm, m - i0), bn = std::min(bl.bn, n - j0);
+      const float* pa = trans_a ? a + i0 : a + i0 * lda;
+      const float* pb = trans_b ? b + j0 * ldb : b + j0;
+      if (!task(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc))
+        failed.store(true, std::memory_order_relaxed);
+    }
+  });
+  if (failed.load()) throw std::bad_alloc();
+}
+
+}  // namespace gemm_f32
+#endif
+
+// The M/N blocks gemm<T> cuts C into (matmul_kernel asks, to choose between
+// splitting one product and spreading a batch of them over the threads).
+template <class T>
+GemmBlocks gemm_blocks(int64_t m, int64_t n, int64_t k) {
+#if defined(STRATA_GEMM_PACKED_F32)
+  if constexpr (std::is_same_v<T, float>)
+    if (gemm_f32::use_packed(m, n)) return gemm_f32::blocks(m, n, k);
+#endif
+  return eigen_gemm_blocks(m, n, k);
+}
+
+// Row-major C[m,n] = alpha·op(A)·op(B) + beta·C. op(A) is m×k: A is stored
+// m×k (row stride lda) or, with trans_a, k×m. Likewise op(B) is k×n.
+// beta == 0 does not read C. Throws std::bad_alloc if the packing scratch
+// cannot be allocated (C is then unspecified).
+template <class T>
+void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, const T* a, int64_t lda,
+          const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
+  if (m <= 0 || n <= 0) return;
+#if defined(STRATA_GEMM_PACKED_F32)
+  if constexpr (std::is_same_v<T, float>)
+    if (gemm_f32::use_packed(m, n))
+      return gemm_f32::gemm(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+#endif
+  GemmBlocks bl = eigen_gemm_blocks(m, n, k);
+  int64_t mb = gemm_ceil_div(m, bl.bm), nb = gemm_ceil_div(n, bl.bn);
+  parallel_for(mb * nb, 1, [&](int64_t lo, int64_t hi) {
+    for (int64_t t = lo; t < hi; ++t) {
+      int64_t i0 = (t / nb) * bl.bm, j0 = (t % nb) * bl.bn;
+      int64_t bm = std::min(bl.bm, m - i0), bn = std::min(bl.bn, n - j0);
+      const T* pa = trans_a ? a + i0 : a + i0 * lda;
+      const T* pb = trans_b ? b + j0 * ldb : b + j0;
+      gemm_block(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc);
+    }
+  });
+}
+
+}  // namespace strata::detail
