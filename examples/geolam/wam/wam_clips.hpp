@@ -14,6 +14,7 @@
 // are left out of the loss only (they still enter the model as inputs).
 #include <algorithm>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -21,6 +22,7 @@
 #include <strata/strata.hpp>
 
 #include "geolam/data/episode.hpp"
+#include "geolam/world/config_json.hpp"
 
 namespace geolam {
 
@@ -39,6 +41,16 @@ struct WamClipSpec {
     need(!future_offsets.empty(), "at least one future frame is needed");
     for (int64_t f : future_offsets) need(f >= 1, "future offsets must be >= 1, got " + std::to_string(f));
     need(execute >= 1 && execute <= horizon, "execute must be in [1, horizon], got " + std::to_string(execute));
+  }
+  bool operator==(const WamClipSpec&) const = default;
+
+  // The JSON fields (config_json.hpp), listed once for both directions.
+  template <class Self, class Visit>
+  static void fields(Self& s, Visit&& v) {
+    v("k", s.k);
+    v("horizon", s.horizon);
+    v("future_offsets", s.future_offsets);
+    v("execute", s.execute);
   }
 };
 
@@ -65,8 +77,9 @@ inline void require_robot_demo(const Episode& e, const std::string& where) {
     throw std::invalid_argument(where + ": expected one action row per frame");
 }
 
-inline WamClipIndex wam_clip_index(const Episode& e, int64_t episode, int64_t t, const WamClipSpec& spec) {
-  const int64_t last = e.num_frames() - 1;
+// From the episode's frame count alone (the feature cache holds no Episode).
+inline WamClipIndex wam_clip_index(int64_t num_frames, int64_t episode, int64_t t, const WamClipSpec& spec) {
+  const int64_t last = num_frames - 1;
   if (t < 0 || t > last)
     throw std::out_of_range("wam_clip_index: anchor frame " + std::to_string(t) + " outside [0, " +
                             std::to_string(last) + "]");
@@ -78,11 +91,20 @@ inline WamClipIndex wam_clip_index(const Episode& e, int64_t episode, int64_t t,
   return c;
 }
 
-// Rows t .. t+H−1 of the demo's actions, hold-padded past its end.
-inline WamChunk wam_chunk(const Episode& e, int64_t t, const WamClipSpec& spec) {
-  require_robot_demo(e, "wam_chunk");
-  const int64_t rows = e.actions.size(0);
-  const strata::Tensor<float> a = e.actions.contiguous();
+inline WamClipIndex wam_clip_index(const Episode& e, int64_t episode, int64_t t, const WamClipSpec& spec) {
+  return wam_clip_index(e.num_frames(), episode, t, spec);
+}
+
+// Rows t .. t+H−1 of a demo's actions [rows, 4], hold-padded past its end.
+inline WamChunk wam_chunk(const strata::Tensor<float>& actions, int64_t t, const WamClipSpec& spec) {
+  if (!actions.defined() || actions.ndim() != 2 || actions.size(0) < 1 || actions.size(1) != 4)
+    throw std::invalid_argument("wam_chunk: expected the demo's actions as [frames >= 1, 4], got " +
+                                (actions.defined() ? actions.shape().str() : std::string("an undefined tensor")));
+  const int64_t rows = actions.size(0);
+  if (t < 0 || t >= rows)
+    throw std::out_of_range("wam_chunk: anchor frame " + std::to_string(t) + " outside [0, " +
+                            std::to_string(rows - 1) + "]");
+  const strata::Tensor<float> a = actions.contiguous();
   WamChunk c{strata::zeros<float>({spec.horizon, 4}), strata::zeros<float>({spec.horizon})};
   const float hold_gripper = a.data()[(rows - 1) * 4 + 3];
   for (int64_t h = 0; h < spec.horizon; ++h) {
@@ -98,13 +120,29 @@ inline WamChunk wam_chunk(const Episode& e, int64_t t, const WamClipSpec& spec) 
   return c;
 }
 
-// Every clip of an episode: one per anchor frame.
-inline std::vector<WamClipIndex> wam_clips(const Episode& e, int64_t episode, const WamClipSpec& spec) {
-  require_robot_demo(e, "wam_clips");
+inline WamChunk wam_chunk(const Episode& e, int64_t t, const WamClipSpec& spec) {
+  require_robot_demo(e, "wam_chunk");
+  return wam_chunk(e.actions, t, spec);
+}
+
+// Every clip of an episode of `num_frames` frames: one per anchor frame.
+inline std::vector<WamClipIndex> wam_clips(int64_t num_frames, int64_t episode, const WamClipSpec& spec) {
   spec.validate();
   std::vector<WamClipIndex> out;
-  for (int64_t t = 0; t < e.num_frames(); ++t) out.push_back(wam_clip_index(e, episode, t, spec));
+  for (int64_t t = 0; t < num_frames; ++t) out.push_back(wam_clip_index(num_frames, episode, t, spec));
   return out;
+}
+
+inline std::vector<WamClipIndex> wam_clips(const Episode& e, int64_t episode, const WamClipSpec& spec) {
+  require_robot_demo(e, "wam_clips");
+  return wam_clips(e.num_frames(), episode, spec);
+}
+
+inline void to_json(nlohmann::json& j, const WamClipSpec& s) { j = config_json::write_fields(s); }
+// Overlays the keys present in j (unknown keys, wrong types and invalid results are errors).
+inline void from_json(const nlohmann::json& j, WamClipSpec& s) {
+  config_json::read_fields(j, s, "WamClipSpec");
+  s.validate();
 }
 
 }  // namespace geolam
