@@ -25,6 +25,7 @@
 #include <utility>
 #include <vector>
 
+#include "../common/content_hash.hpp"
 #include "../common/module_file.hpp"
 #include "../gfm/gfm_io.hpp"
 #include "latent_action_model.hpp"
@@ -46,28 +47,6 @@ inline bool is_encoder_part(const std::string& name) {
          starts_with(name, "bottleneck.compress.");
 }
 
-class Fnv1a64 {
- public:
-  void bytes(const void* p, std::size_t n) {
-    const auto* b = static_cast<const unsigned char*>(p);
-    for (std::size_t i = 0; i < n; ++i) h_ = (h_ ^ b[i]) * 0x100000001b3ULL;
-  }
-  void text(const std::string& s) {
-    bytes(s.data(), s.size());
-    bytes("", 1);  // a terminator, so "ab"+"c" and "a"+"bc" differ
-  }
-  void integer(int64_t v) { bytes(&v, sizeof v); }
-  std::string hex() const {
-    const char* digits = "0123456789abcdef";
-    std::string s(16, '0');
-    for (int i = 0; i < 16; ++i) s[static_cast<std::size_t>(15 - i)] = digits[(h_ >> (4 * i)) & 15];
-    return s;
-  }
-
- private:
-  uint64_t h_ = 0xcbf29ce484222325ULL;
-};
-
 }  // namespace lam_export_detail
 
 // The encoder's tensors under their file names (handles sharing the model's storage).
@@ -83,16 +62,13 @@ inline std::vector<std::pair<std::string, strata::Tensor<float>>> encoder_tensor
 // The content hash of an encoder: both configs, then each tensor (name,
 // shape, float bytes in row-major order) in the order encoder_tensors gives.
 inline std::string encoder_content_hash(const LatentActionModel<float>& model) {
-  lam_export_detail::Fnv1a64 h;
+  Fnv1a64 h;
   h.text(kLamEncoderFormat);
   h.text(nlohmann::json(model.gfm().config()).dump());
   h.text(nlohmann::json(model.config()).dump());
   for (const auto& [name, t] : encoder_tensors(model)) {
     h.text(name);
-    h.integer(t.ndim());
-    for (int d = 0; d < t.ndim(); ++d) h.integer(t.size(d));
-    const std::vector<float> v = t.to_vector();
-    h.bytes(v.data(), v.size() * sizeof(float));
+    h.tensor(t);
   }
   return h.hex();
 }

@@ -32,6 +32,7 @@
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
 
+#include "../common/content_hash.hpp"
 #include "../gfm/gfm_io.hpp"
 #include "../world/config_json.hpp"
 #include "lam_config.hpp"
@@ -68,18 +69,10 @@ inline constexpr const char* kLamRunEncoder = "encoder.safetensors";
 
 namespace lam_train_detail {
 
-// A hash of the GFM's parameter names and values (lam_export.hpp's FNV-1a):
+// A hash of the GFM's parameter names and values (common/content_hash.hpp):
 // a checkpoint remembers which frozen model it was trained on, so resuming
 // or loading it on another GFM is an error rather than a silent mismatch.
-inline std::string gfm_fingerprint(const GeometricModel<float>& gfm) {
-  lam_export_detail::Fnv1a64 h;
-  for (const auto& [name, t] : gfm.state_dict()) {
-    h.text(name);
-    const std::vector<float> v = t.to_vector();
-    h.bytes(v.data(), v.size() * sizeof(float));
-  }
-  return h.hex();
-}
+inline std::string gfm_fingerprint(const GeometricModel<float>& gfm) { return module_fingerprint(gfm.state_dict()); }
 
 inline LamConfig model_config(const LamTrainOptions& o) {
   LamConfig cfg = lam_preset(o.preset);

@@ -118,7 +118,8 @@ struct FeatureCacheBuildOptions {
   // LAM name -> exported encoder file (lam_export.hpp), e.g. {"geolam", ...}, {"pixel", ...}
   std::vector<std::pair<std::string, std::string>> lams;
   int64_t batch = 32;  // frames per encoder call
-  // progress(done, total) in frames, after every batch (may be empty)
+  // progress(done, total) in frame encodings (each frame through E_v, each
+  // robot frame's pair through each LAM), after every batch (may be empty)
   std::function<void(int64_t, int64_t)> progress;
 };
 
@@ -132,7 +133,8 @@ class FeatureCache {
   static FeatureCache build(const std::string& dataset_dir, const std::string& ev_path,
                             const FeatureCacheBuildOptions& options);
   // A cache from parts (tests, and synthetic data of known statistics):
-  // checks shapes against `info` as load() does and computes the hash.
+  // checks shapes against `info` as load() does and computes the hash. The
+  // tensors are made contiguous (readers may use data()).
   static FeatureCache from_parts(FeatureCacheInfo info, std::vector<CachedEpisode> episodes);
   // Atomic write (temp file + rename).
   void save(const std::string& path) const;
@@ -166,7 +168,9 @@ inline void from_json(const nlohmann::json& j, FeatureCacheInfo& info) {
   info = std::move(out);
 }
 
-inline std::string frame_autoencoder_hash(const FrameAutoencoder<float>& ev) { return module_fingerprint(ev.state_dict()); }
+inline std::string frame_autoencoder_hash(const FrameAutoencoder<float>& ev) {
+  return module_fingerprint(ev.state_dict());
+}
 
 inline std::string dataset_content_hash(const Dataset& data) {
   Fnv1a64 h;
@@ -188,7 +192,8 @@ inline std::string tensor_name(std::size_t i, const std::string& what) {
 
 // A LAM name becomes part of tensor names ("episode.<i>.latent.<name>").
 inline void check_lam_name(const std::string& name, const std::string& where) {
-  if (name.empty()) throw std::runtime_error(where + "a LAM name is empty; name each encoder (e.g. \"geolam\", \"pixel\")");
+  if (name.empty())
+    throw std::runtime_error(where + "a LAM name is empty; name each encoder (e.g. \"geolam\", \"pixel\")");
   for (char c : name)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-'))
       throw std::runtime_error(where + "LAM name " + module_file::printable(name) +
@@ -290,7 +295,8 @@ inline void check_parts(const FeatureCacheInfo& info, const std::vector<CachedEp
       shaped(e.actions, "actions", {T, 4}, "one action per frame");
       shaped(e.proprio, "proprio", {T, 4}, "one proprioception row per frame");
       for (const auto& [name, hash] : info.lam_hash)
-        if (!e.latents.count(name)) fail("has no Z* of LAM '" + name + "' (tensor '" + tensor_name(i, "latent." + name) + "')");
+        if (!e.latents.count(name))
+          fail("has no Z* of LAM '" + name + "' (tensor '" + tensor_name(i, "latent." + name) + "')");
       for (const auto& [name, z] : e.latents) {
         if (!info.lam_hash.count(name))
           fail("has Z* of LAM " + module_file::printable(name) + ", which the info does not list");
@@ -318,7 +324,8 @@ inline void check_parts(const FeatureCacheInfo& info, const std::vector<CachedEp
 inline std::vector<CachedEpisode> episodes_from_json(const std::string& text, const FeatureCacheInfo& info,
                                                      const std::string& where) {
   const nlohmann::json j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_array()) throw std::runtime_error(where + "the 'episodes' metadata is not a JSON array");
+  if (j.is_discarded() || !j.is_array())
+    throw std::runtime_error(where + "the 'episodes' metadata is not a JSON array");
   auto placeholder = [](std::initializer_list<int64_t> shape) {
     return strata::scalar<float>(0.0f).expand(strata::Shape(std::vector<int64_t>(shape)));
   };
@@ -366,7 +373,7 @@ inline std::vector<CachedEpisode> episodes_from_json(const std::string& text, co
   return out;
 }
 
-// frames [T, H, W, 3] u8 -> their E_v tokens [T, Nv, Cv], `batch` frames per call.
+// images [T, 3, S, S] -> their E_v tokens [T, Nv, Cv], `batch` frames per call.
 inline Tensor encode_video(const FrameAutoencoder<float>& ev, const Tensor& images, int64_t batch,
                            const std::function<void(int64_t)>& advance) {
   std::vector<Tensor> parts;
@@ -521,7 +528,8 @@ inline FeatureCache FeatureCache::build(const std::string& dataset_dir, const st
     const auto& first = lams.front().second.config();
     if (enc.config().num_actions != first.num_actions || enc.config().code_dim != first.code_dim)
       throw std::runtime_error(who + "the LAM encoders' code shapes differ: '" + lams.front().first + "' ('" +
-                               options.lams.front().second + "') gives " + size_text(first.num_actions, first.code_dim) +
+                               options.lams.front().second + "') gives " +
+                               size_text(first.num_actions, first.code_dim) +
                                ", '" + name + "' ('" + path + "') gives " +
                                size_text(enc.config().num_actions, enc.config().code_dim) +
                                "; the world-action model reads one Z* shape");
