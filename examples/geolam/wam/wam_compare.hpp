@@ -1,0 +1,713 @@
+#pragma once
+// The closed-loop comparison of issue 7 ("Closed-loop evaluation"), the
+// paper's real-robot figure at toy scale. Rows, on the same data, step count
+// and budget:
+//   ours             Z* from the full GeoLAM encoder (cache LAM "geolam")
+//   fast-wam         the Fast-WAM-style baseline: no latent tokens at all
+//   ours-pixel-lam   ours with Z* from the pixel-only LAM (cache LAM "pixel")
+//   expert           the ceiling: the scripted expert through the same chunk /
+//                    replan interface (H = spec.horizon, execute spec.execute)
+//   zero             the floor: all-zero actions
+// Every WAM row is trained with train_wam (wam_trainer.hpp) per seed and
+// deployed as a WamPolicy (wam_policy.hpp) from its artifact and E_v alone.
+// Every row meets the same scenes: evaluation_scenes(ID, n) and
+// evaluation_scenes(OOD, n) (n = 20 at tiny, 50 at small), whatever the seed.
+// Per row: success rate pooled over seeds with its Wilson 95 % interval, mean
+// execution time over successful trials (simulated seconds), and the
+// held-out open-loop action MSE (evaluate_wam; "less noisy than success").
+// The interval treats the trials of all seeds as independent, though the
+// seeds meet the same scenes (the model and its noise differ). The expert and
+// zero rows are deterministic, so they run once (one seed): repeating them
+// would only shrink their intervals artificially.
+//
+// Budget: after the first 20 steps of the first WAM unit trained, the runner
+// prints a projected total (issue 7: "it prints a projected total after 20
+// steps"): the remaining training at the measured step time, plus an upper
+// bound of each unit's closed-loop evaluation (every trial failing, each
+// replan timed on a randomly initialized model of the preset).
+//
+// Guards (issue 7): the trained rows share the cached-feature hash and the
+// step count, and row 3's E_la hash differs from row 1's (and every row ran
+// the same number of trials, i.e. the same scenes); a violation is an
+// error that names the rows (check_compare_guards), checked on the cache
+// before any training and on the records after every unit.
+//
+// Layout of the output folder:
+//   <out>/<row>-seed<k>/            the row's training run (checkpoints/, metrics.jsonl, wam.safetensors)
+//   <out>/<row>-seed<k>/result.json the unit's record: the unit is finished and is skipped next time
+//   <out>/<row>-seed<k>/rollout.png one ID trial with the executed chunks drawn (WAM rows)
+//   <out>/compare.md, compare.json  the table so far (rewritten after every unit)
+// A unit without result.json continues its training from its newest
+// checkpoint (resume "auto"); SIGINT/SIGTERM stop the training after a
+// checkpoint and run_compare returns with stopped = true.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <iostream>
+#include <limits>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <strata/strata.hpp>
+
+#include "geolam/common/content_hash.hpp"
+#include "geolam/probe/probe_report.hpp"
+#include "geolam/wam/feature_cache.hpp"
+#include "geolam/wam/frame_autoencoder_io.hpp"
+#include "geolam/wam/wam_artifact.hpp"
+#include "geolam/wam/wam_data.hpp"
+#include "geolam/wam/wam_eval.hpp"
+#include "geolam/wam/wam_latency.hpp"
+#include "geolam/wam/wam_policy.hpp"
+#include "geolam/wam/wam_trainer.hpp"
+#include "geolam/wam/wam_visualize.hpp"
+#include "geolam/world/rollout.hpp"
+#include "geolam/world/wilson.hpp"
+
+namespace geolam {
+
+// ---------------------------------------------------------------- rows
+
+enum class CompareRowKind { Wam, Expert, Zero };
+
+struct CompareRowSpec {
+  std::string key;   // folder name and --rows value
+  std::string name;  // table row
+  CompareRowKind kind = CompareRowKind::Wam;
+  std::string lam;   // the cache LAM of Z* (WAM rows); empty: the baseline without latent tokens
+  bool latent = true;
+};
+
+// In table order. Rows 1 and 3 are "ours" and "ours-pixel-lam".
+inline const std::vector<CompareRowSpec>& compare_rows() {
+  using K = CompareRowKind;
+  static const std::vector<CompareRowSpec> rows = {
+      {"ours", "Ours (GeoLAM Z*)", K::Wam, "geolam", true},
+      {"fast-wam", "Fast-WAM-style (no latent tokens)", K::Wam, "", false},
+      {"ours-pixel-lam", "Ours, pixel-only LAM Z*", K::Wam, "pixel", true},
+      {"expert", "Scripted expert (ceiling)", K::Expert, "", false},
+      {"zero", "Zero action (floor)", K::Zero, "", false},
+  };
+  return rows;
+}
+
+inline const CompareRowSpec& compare_row(const std::string& key) {
+  for (const CompareRowSpec& r : compare_rows())
+    if (r.key == key) return r;
+  std::string keys;
+  for (const CompareRowSpec& r : compare_rows()) keys += (keys.empty() ? "" : ", ") + r.key;
+  throw std::invalid_argument("compare: unknown row '" + key + "'; the rows are " + keys);
+}
+
+// ---------------------------------------------------------------- records
+
+struct DomainOutcome {
+  int64_t trials = 0, successes = 0;
+  double success_rate = 0.0;
+  Interval ci95{0.0, 1.0};  // Wilson
+  double mean_time = std::numeric_limits<double>::quiet_NaN();  // simulated seconds, successful trials only
+};
+
+inline DomainOutcome domain_outcome(const EvalResult& r) {
+  DomainOutcome d;
+  d.trials = static_cast<int64_t>(r.trials.size());
+  d.successes = r.successes;
+  d.success_rate = r.success_rate;
+  d.ci95 = r.ci95;
+  d.mean_time = r.mean_time;
+  return d;
+}
+
+// One finished (row, seed): <out>/<row>-seed<k>/result.json.
+struct CompareRecord {
+  std::string row;  // CompareRowSpec::key
+  uint64_t seed = 0;
+  bool trained = false;  // a WAM row (the guards apply to these)
+  std::string cache_hash, lam, lam_hash, artifact;
+  int64_t steps = 0;
+  DomainOutcome id, ood;
+  double action_mse = std::numeric_limits<double>::quiet_NaN();  // held-out open loop, standardized
+  double action_mse_shuffled_context = action_mse, mean_predictor_mse = action_mse;
+  int64_t eval_clips = 0;
+  int64_t replans = 0;  // closed-loop replanning steps over both domains
+  double train_seconds = 0.0, eval_seconds = 0.0;
+};
+
+namespace compare_detail {
+
+inline nlohmann::json number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+inline double number(const nlohmann::json& j, const char* key) {
+  if (!j.contains(key) || j.at(key).is_null()) return std::numeric_limits<double>::quiet_NaN();
+  return j.at(key).get<double>();
+}
+inline nlohmann::json to_json(const DomainOutcome& d) {
+  return {{"trials", d.trials},       {"successes", d.successes},  {"success_rate", d.success_rate},
+          {"ci95_lo", d.ci95.lo},     {"ci95_hi", d.ci95.hi},      {"mean_time", number(d.mean_time)}};
+}
+inline DomainOutcome domain_from_json(const nlohmann::json& j) {
+  DomainOutcome d;
+  d.trials = j.at("trials").get<int64_t>();
+  d.successes = j.at("successes").get<int64_t>();
+  d.success_rate = j.at("success_rate").get<double>();
+  d.ci95 = {j.at("ci95_lo").get<double>(), j.at("ci95_hi").get<double>()};
+  d.mean_time = number(j, "mean_time");
+  return d;
+}
+
+inline std::string minutes(double s) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f min", s / 60.0);
+  return buf;
+}
+
+inline std::string fixed(double v, int digits) {
+  if (!std::isfinite(v)) return "—";
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+  return buf;
+}
+
+}  // namespace compare_detail
+
+inline nlohmann::json to_json(const CompareRecord& r) {
+  using compare_detail::number;
+  return {{"row", r.row},
+          {"seed", r.seed},
+          {"trained", r.trained},
+          {"cache_hash", r.cache_hash},
+          {"lam", r.lam},
+          {"lam_hash", r.lam_hash},
+          {"artifact", r.artifact},
+          {"steps", r.steps},
+          {"id", compare_detail::to_json(r.id)},
+          {"ood", compare_detail::to_json(r.ood)},
+          {"action_mse", number(r.action_mse)},
+          {"action_mse_shuffled_context", number(r.action_mse_shuffled_context)},
+          {"mean_predictor_mse", number(r.mean_predictor_mse)},
+          {"eval_clips", r.eval_clips},
+          {"replans", r.replans},
+          {"train_seconds", r.train_seconds},
+          {"eval_seconds", r.eval_seconds}};
+}
+
+inline CompareRecord compare_record_from_json(const nlohmann::json& j) {
+  using compare_detail::number;
+  CompareRecord r;
+  r.row = j.at("row").get<std::string>();
+  r.seed = j.at("seed").get<uint64_t>();
+  r.trained = j.at("trained").get<bool>();
+  r.cache_hash = j.at("cache_hash").get<std::string>();
+  r.lam = j.at("lam").get<std::string>();
+  r.lam_hash = j.at("lam_hash").get<std::string>();
+  r.artifact = j.at("artifact").get<std::string>();
+  r.steps = j.at("steps").get<int64_t>();
+  r.id = compare_detail::domain_from_json(j.at("id"));
+  r.ood = compare_detail::domain_from_json(j.at("ood"));
+  r.action_mse = number(j, "action_mse");
+  r.action_mse_shuffled_context = number(j, "action_mse_shuffled_context");
+  r.mean_predictor_mse = number(j, "mean_predictor_mse");
+  r.eval_clips = j.at("eval_clips").get<int64_t>();
+  r.replans = j.at("replans").get<int64_t>();
+  r.train_seconds = j.at("train_seconds").get<double>();
+  r.eval_seconds = j.at("eval_seconds").get<double>();
+  return r;
+}
+
+// ---------------------------------------------------------------- guards
+
+// Issue 7: "rows share the cached-feature hash and step count; row 3's E_la
+// hash differs from row 1's", and every row met the same scenes (the same
+// trial counts). Throws std::runtime_error naming the units.
+inline void check_compare_guards(const std::vector<CompareRecord>& records) {
+  auto unit = [](const CompareRecord& r) { return "'" + r.row + "' seed " + std::to_string(r.seed); };
+  // "the same seeded scenes for every row": evaluation_scenes(domain, n) with one n.
+  for (const CompareRecord& r : records)
+    if (r.id.trials != records.front().id.trials || r.ood.trials != records.front().ood.trials)
+      throw std::runtime_error("compare: " + unit(r) + " ran " + std::to_string(r.id.trials) + " + " +
+                               std::to_string(r.ood.trials) + " trials but " + unit(records.front()) + " " +
+                               std::to_string(records.front().id.trials) + " + " +
+                               std::to_string(records.front().ood.trials) +
+                               "; every row meets the same scenes (remove the stale unit folder or keep --trials)");
+  const CompareRecord* first = nullptr;
+  for (const CompareRecord& r : records) {
+    if (!r.trained) continue;
+    if (first == nullptr) {
+      first = &r;
+      continue;
+    }
+    if (r.cache_hash != first->cache_hash)
+      throw std::runtime_error("compare: " + unit(r) + " was trained on the feature cache '" + r.cache_hash + "' but " +
+                               unit(*first) + " on '" + first->cache_hash +
+                               "'; every row must use the same cache (remove the stale unit folder and rerun)");
+    if (r.steps != first->steps)
+      throw std::runtime_error("compare: " + unit(r) + " trained " + std::to_string(r.steps) + " steps but " +
+                               unit(*first) + " " + std::to_string(first->steps) +
+                               "; every row gets the same step count (remove the stale unit folder and rerun)");
+  }
+  for (const CompareRecord& p : records) {
+    if (p.row != "ours-pixel-lam") continue;
+    if (p.lam_hash.empty())
+      throw std::runtime_error("compare: " + unit(p) + " names no E_la hash; it must be trained on a LAM's Z*");
+    for (const CompareRecord& o : records)
+      if (o.row == "ours" && o.lam_hash == p.lam_hash)
+        throw std::runtime_error("compare: " + unit(p) + " used the same E_la (hash '" + p.lam_hash + "') as " +
+                                 unit(o) +
+                                 "; row 3 needs the pixel-only LAM's encoder: export it (geolam_lam train with the "
+                                 "pixel objective) and build the cache with both LAMs");
+  }
+}
+
+// The same guard on the cache, before anything is trained: both LAMs present and different.
+inline void check_compare_cache(const FeatureCacheInfo& info, const std::vector<std::string>& rows) {
+  auto has = [&](const char* key) { return std::find(rows.begin(), rows.end(), key) != rows.end(); };
+  for (const std::string& key : rows) {
+    const CompareRowSpec& s = compare_row(key);
+    if (s.kind == CompareRowKind::Wam && !s.lam.empty() && !info.lam_hash.count(s.lam))
+      throw std::runtime_error("compare: row '" + key + "' needs the Z* of the LAM '" + s.lam +
+                               "' but the feature cache has none; build the cache with that encoder");
+  }
+  if (has("ours") && has("ours-pixel-lam") && info.lam_hash.at("geolam") == info.lam_hash.at("pixel"))
+    throw std::runtime_error("compare: the cache's 'geolam' and 'pixel' LAMs have the same E_la hash '" +
+                             info.lam_hash.at("geolam") +
+                             "'; row 3 needs the pixel-only LAM's encoder, not a copy of the full one");
+}
+
+// ---------------------------------------------------------------- the table
+
+struct CompareSummary {
+  std::string row, name;
+  int64_t seeds = 0;
+  DomainOutcome id, ood;  // pooled over seeds
+  double action_mse = std::numeric_limits<double>::quiet_NaN(), action_mse_sd = action_mse;  // over seeds
+  double mean_predictor_mse = action_mse;
+};
+
+// Records -> one summary per row present, in compare_rows() order.
+inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRecord>& records) {
+  std::vector<CompareSummary> out;
+  for (const CompareRowSpec& spec : compare_rows()) {
+    CompareSummary s;
+    s.row = spec.key;
+    s.name = spec.name;
+    double time_sum[2] = {0, 0};
+    std::vector<double> mse, mean_mse;
+    for (const CompareRecord& r : records) {
+      if (r.row != spec.key) continue;
+      ++s.seeds;
+      DomainOutcome* pooled[2] = {&s.id, &s.ood};
+      const DomainOutcome* unit[2] = {&r.id, &r.ood};
+      for (int d = 0; d < 2; ++d) {
+        pooled[d]->trials += unit[d]->trials;
+        pooled[d]->successes += unit[d]->successes;
+        if (unit[d]->successes > 0) time_sum[d] += unit[d]->mean_time * static_cast<double>(unit[d]->successes);
+      }
+      if (std::isfinite(r.action_mse)) mse.push_back(r.action_mse);
+      if (std::isfinite(r.mean_predictor_mse)) mean_mse.push_back(r.mean_predictor_mse);
+    }
+    if (s.seeds == 0) continue;
+    DomainOutcome* pooled[2] = {&s.id, &s.ood};
+    for (int d = 0; d < 2; ++d) {
+      DomainOutcome& p = *pooled[d];
+      p.success_rate = p.trials > 0 ? static_cast<double>(p.successes) / static_cast<double>(p.trials) : 0.0;
+      p.ci95 = wilson_interval(static_cast<long>(p.successes), static_cast<long>(p.trials));
+      if (p.successes > 0) p.mean_time = time_sum[d] / static_cast<double>(p.successes);
+    }
+    if (!mse.empty()) {
+      double m = 0, v = 0;
+      for (double x : mse) m += x;
+      m /= static_cast<double>(mse.size());
+      for (double x : mse) v += (x - m) * (x - m);
+      s.action_mse = m;
+      s.action_mse_sd = mse.size() > 1 ? std::sqrt(v / static_cast<double>(mse.size() - 1)) : 0.0;
+    }
+    if (!mean_mse.empty()) s.mean_predictor_mse = mean_mse.front();  // the same held-out clips for every WAM row
+    out.push_back(s);
+  }
+  return out;
+}
+
+inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
+  using compare_detail::fixed;
+  auto success = [](const DomainOutcome& d) {
+    return fixed(100.0 * d.success_rate, 1) + " % [" + fixed(100.0 * d.ci95.lo, 1) + ", " +
+           fixed(100.0 * d.ci95.hi, 1) + "] (" + std::to_string(d.successes) + "/" + std::to_string(d.trials) + ")";
+  };
+  std::string md =
+      "| Row | ID success [95 % CI] | OOD success [95 % CI] | ID time (s) | OOD time (s) | Open-loop action MSE | "
+      "Seeds |\n|---|---|---|---|---|---|---|\n";
+  double mean_predictor = std::numeric_limits<double>::quiet_NaN();
+  for (const CompareSummary& r : rows) {
+    const std::string mse =
+        std::isfinite(r.action_mse)
+            ? fixed(r.action_mse, 4) + (r.seeds > 1 ? " ± " + fixed(r.action_mse_sd, 4) : std::string())
+            : std::string("—");
+    md += "| " + r.name + " | " + success(r.id) + " | " + success(r.ood) + " | " + fixed(r.id.mean_time, 2) + " | " +
+          fixed(r.ood.mean_time, 2) + " | " + mse + " | " + std::to_string(r.seeds) + " |\n";
+    if (std::isfinite(r.mean_predictor_mse)) mean_predictor = r.mean_predictor_mse;
+  }
+  md += "\nSuccess pooled over seeds with the Wilson 95 % interval; time: mean simulated seconds over successful "
+        "trials; open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
+  if (std::isfinite(mean_predictor)) md += "; the mean predictor's MSE on the same clips is " + fixed(mean_predictor, 4);
+  return md + ".\n";
+}
+
+// ---------------------------------------------------------------- the runner
+
+struct CompareOptions {
+  // The training every WAM row shares: cache, prior, preset, steps, batch,
+  // lr, spec, holdout, split seed, threads, checkpoint_every, progress ...
+  // Per unit the runner sets out, lam, latent, seed, row, resume ("auto") and
+  // on_step (a caller's on_step is still called).
+  WamTrainOptions train;
+  std::string ev;   // the E_v file the cache was built with (deployment needs it)
+  std::string out;  // the comparison folder
+  std::vector<std::string> rows;  // keys in table order; empty: all five
+  int64_t seeds = -1;             // per WAM row; -1: 1 at tiny, 2 at small
+  uint64_t first_seed = 0;
+  int trials = -1;                // per domain; -1: 20 at tiny, 50 at small
+  WamPolicyOptions policy;        // euler_steps (the seed is the unit's)
+  int64_t max_steps = 200;        // per trial
+  FrameOptions frames;            // what the policies see
+  int64_t eval_clips = 256;       // held-out clips of the open-loop MSE
+  bool figures = true;            // rollout.png per WAM unit
+  std::function<void(const std::string&)> log;  // progress lines; default: stderr
+
+  int64_t resolved_seeds() const { return seeds > 0 ? seeds : (train.preset == "small" ? 2 : 1); }
+  int resolved_trials() const { return trials > 0 ? trials : (train.preset == "small" ? 50 : 20); }
+  std::vector<std::string> resolved_rows() const {
+    if (!rows.empty()) return rows;
+    std::vector<std::string> all;
+    for (const CompareRowSpec& r : compare_rows()) all.push_back(r.key);
+    return all;
+  }
+
+  void validate() const {
+    auto need = [](bool ok, const std::string& what) {
+      if (!ok) throw std::invalid_argument("CompareOptions: " + what);
+    };
+    need(!out.empty(), "out (the comparison folder) is required");
+    for (const std::string& k : rows) compare_row(k);  // throws for an unknown row
+    bool wam = false;
+    for (const std::string& k : resolved_rows()) wam = wam || compare_row(k).kind == CompareRowKind::Wam;
+    if (wam) {
+      need(!train.cache.empty(), "the feature cache (train.cache) is required for the WAM rows");
+      need(!ev.empty(), "the E_v file (ev) is required for the WAM rows");
+    }
+    need(seeds == -1 || seeds >= 1, "seeds must be at least 1 (or -1 for the preset's)");
+    need(trials == -1 || trials >= 1, "trials must be at least 1 (or -1 for the preset's)");
+    need(max_steps >= 1, "max_steps must be at least 1");
+    need(eval_clips >= 0, "eval_clips must be non-negative");
+    need(policy.euler_steps >= 1, "policy.euler_steps must be at least 1");
+    train.spec.validate();
+  }
+};
+
+struct CompareResult {
+  std::vector<CompareRecord> records;
+  std::vector<CompareSummary> summary;
+  std::string markdown;
+  bool stopped = false;  // a signal stopped a training (rerun to continue)
+  int signal = 0;
+  double seconds = 0.0;
+};
+
+// Seconds the rest of the comparison should take, from the first trained
+// unit's first steps: `unit_seconds` per remaining trained unit, and
+// `eval_seconds` per remaining evaluation (WAM units and the reference rows).
+inline double projected_compare_seconds(double elapsed, double this_unit_left, int64_t trained_units_after,
+                                        double unit_seconds, int64_t evaluations_left, double eval_seconds) {
+  return elapsed + this_unit_left + static_cast<double>(trained_units_after) * unit_seconds +
+         static_cast<double>(evaluations_left) * eval_seconds;
+}
+
+class CompareRunner {
+ public:
+  explicit CompareRunner(CompareOptions o) : o_(std::move(o)) {
+    o_.validate();
+    rows_ = o_.resolved_rows();
+    if (!o_.log) o_.log = [](const std::string& line) { std::cerr << "geolam_wam compare: " << line << "\n"; };
+    id_ = evaluation_scenes(Domain::InDomain, o_.resolved_trials());
+    ood_ = evaluation_scenes(Domain::OutOfDomain, o_.resolved_trials());
+    for (const std::string& k : rows_) {
+      const int64_t n = compare_row(k).kind == CompareRowKind::Wam ? o_.resolved_seeds() : 1;
+      for (int64_t i = 0; i < n; ++i) units_.push_back({k, o_.first_seed + static_cast<uint64_t>(i)});
+    }
+  }
+
+  CompareResult run() {
+    namespace fs = std::filesystem;
+    start_ = std::chrono::steady_clock::now();
+    fs::create_directories(o_.out);
+    bool any_wam = false;
+    for (const auto& u : units_) any_wam = any_wam || compare_row(u.first).kind == CompareRowKind::Wam;
+    if (any_wam) {
+      cache_.emplace(FeatureCache::load(o_.train.cache));
+      check_compare_cache(cache_->info(), rows_);
+      ev_ = load_frame_autoencoder(o_.ev);
+      if (module_fingerprint(ev_->state_dict()) != cache_->info().ev_hash)
+        throw std::runtime_error("compare: the E_v file '" + o_.ev + "' is not the one the feature cache '" +
+                                 o_.train.cache + "' was built with (E_v hash " + cache_->info().ev_hash + ")");
+    }
+    o_.log(std::to_string(units_.size()) + " units (" + std::to_string(rows_.size()) + " rows), " +
+           std::to_string(id_.size()) + " ID + " + std::to_string(ood_.size()) + " OOD trials each, preset " +
+           o_.train.preset + ", " + std::to_string(o_.train.resolved_steps()) + " steps per WAM row");
+    CompareResult result;
+    for (std::size_t i = 0; i < units_.size(); ++i) {
+      const auto& [key, seed] = units_[i];
+      std::optional<CompareRecord> r = unit(key, seed, i, result);
+      if (!r) break;  // stopped
+      records_.push_back(*r);
+      check_compare_guards(records_);
+      write_tables();
+    }
+    result.records = records_;
+    result.summary = summarize_compare(records_);
+    result.markdown = compare_markdown(result.summary);
+    result.seconds = seconds_since(start_);
+    write_tables();
+    o_.log(std::string(result.stopped ? "stopped" : "done") + " after " + compare_detail::minutes(result.seconds) +
+           "; table in " + (fs::path(o_.out) / "compare.md").string());
+    return result;
+  }
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  static double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+  std::string unit_dir(const std::string& key, uint64_t seed) const {
+    return (std::filesystem::path(o_.out) / (key + "-seed" + std::to_string(seed))).string();
+  }
+
+  // One (row, seed): skipped when its result.json exists; std::nullopt when a signal stopped its training.
+  std::optional<CompareRecord> unit(const std::string& key, uint64_t seed, std::size_t index, CompareResult& result) {
+    namespace fs = std::filesystem;
+    const std::string dir = unit_dir(key, seed), done = (fs::path(dir) / "result.json").string();
+    if (fs::exists(done)) {
+      o_.log(key + " seed " + std::to_string(seed) + ": finished earlier, skipped");
+      try {
+        CompareRecord r = compare_record_from_json(nlohmann::json::parse(read_text(done)));
+        if (r.row != key || r.seed != seed) throw std::runtime_error("it records '" + r.row + "' seed " + std::to_string(r.seed));
+        return r;
+      } catch (const std::exception& e) {
+        throw std::runtime_error("compare: '" + done + "' is not this unit's result record (" + e.what() +
+                                 "); remove it to run the unit again");
+      }
+    }
+    fs::create_directories(dir);
+    const CompareRowSpec& spec = compare_row(key);
+    CompareRecord r;
+    r.row = key;
+    r.seed = seed;
+    if (spec.kind == CompareRowKind::Wam) {
+      if (!train_unit(spec, seed, dir, index, r, result)) return std::nullopt;
+    } else {
+      const auto t0 = Clock::now();
+      std::unique_ptr<Policy> p;
+      if (spec.kind == CompareRowKind::Expert) p = std::make_unique<ExpertChunkPolicy>(o_.train.spec.horizon);
+      else p = std::make_unique<ZeroPolicy>(o_.train.spec.horizon);
+      closed_loop(*p, r);
+      r.eval_seconds = seconds_since(t0);
+    }
+    write_text_atomic(done, to_json(r).dump(2) + "\n");
+    o_.log(key + " seed " + std::to_string(seed) + ": ID " + std::to_string(r.id.successes) + "/" +
+           std::to_string(r.id.trials) + ", OOD " + std::to_string(r.ood.successes) + "/" +
+           std::to_string(r.ood.trials) + (r.trained ? ", open-loop action MSE " + compare_detail::fixed(r.action_mse, 4) : "") +
+           " (" + compare_detail::fixed(r.train_seconds + r.eval_seconds, 1) + " s)");
+    return r;
+  }
+
+  void closed_loop(Policy& p, CompareRecord& r) const {
+    const EvalResult id = evaluate(p, id_, o_.train.spec.execute, o_.max_steps, o_.frames);
+    const EvalResult ood = evaluate(p, ood_, o_.train.spec.execute, o_.max_steps, o_.frames);
+    r.id = domain_outcome(id);
+    r.ood = domain_outcome(ood);
+    r.replans = 0;
+    for (const EvalResult* e : {&id, &ood})
+      for (const TrialResult& t : e->trials) r.replans += t.replans;
+  }
+
+  // Train (or resume) the row, then evaluate it open and closed loop. False when stopped.
+  bool train_unit(const CompareRowSpec& spec, uint64_t seed, const std::string& dir, std::size_t index,
+                  CompareRecord& r, CompareResult& result) {
+    WamTrainOptions t = o_.train;
+    t.out = dir;
+    t.lam = spec.lam;
+    t.latent = spec.latent;
+    t.seed = seed;
+    t.row = spec.key;
+    t.resume = "auto";
+    const auto called = Clock::now();
+    std::optional<Clock::time_point> first_step;
+    int64_t first = 0;
+    const std::function<void(int64_t)> user = o_.train.on_step;
+    t.on_step = [&](int64_t step) {
+      if (user) user(step);
+      if (!first_step) {
+        first_step = Clock::now();
+        first = step;
+        return;
+      }
+      if (!projected_ && step - first == kProjectAfter) project(index, called, *first_step, step);
+    };
+    o_.log(spec.key + " seed " + std::to_string(seed) + ": training in " + dir);
+    const WamTrainResult tr = train_wam(t);
+    if (tr.stopped) {
+      result.stopped = true;
+      result.signal = tr.signal;
+      o_.log("training stopped by signal " + std::to_string(tr.signal) + "; run the same command again to continue");
+      return false;
+    }
+    r.train_seconds = seconds_since(called);
+    const auto t0 = Clock::now();
+    const WamArtifact art = load_wam_artifact(tr.artifact);
+    if (art.model->config().latent != spec.latent || art.lam != t.resolved_lam())
+      throw std::runtime_error("compare: the artifact '" + tr.artifact + "' is not of row '" + spec.key +
+                               "' (lam '" + art.lam + "'); remove its folder and rerun");
+    r.trained = true;
+    r.artifact = tr.artifact;
+    r.steps = tr.steps;
+    r.cache_hash = art.cache_hash;
+    r.lam = art.lam;
+    r.lam_hash = art.lam_hash;
+    // Held-out open loop, on the trainer's split and evaluation seed.
+    const WamClipSource source(*cache_, art.model->config(),
+                               WamDataOptions{.spec = art.spec, .lam = art.lam,
+                                              .holdout_fraction = t.holdout_fraction, .split_seed = t.split_seed});
+    const WamEval e =
+        evaluate_wam(*art.model, source, source.held_out(), o_.eval_clips, o_.policy.euler_steps, t.split_seed);
+    r.action_mse = e.action_mse;
+    r.action_mse_shuffled_context = e.action_mse_shuffled_context;
+    r.mean_predictor_mse = e.mean_predictor_mse;
+    r.eval_clips = e.clips;
+    // Closed loop, deployed from the artifact and E_v only.
+    WamPolicyOptions po = o_.policy;
+    po.seed = seed;
+    WamPolicy policy(art, ev_, po);
+    closed_loop(policy, r);
+    if (o_.figures && !id_.empty()) {
+      RolloutStripOptions fo;
+      fo.execute = o_.train.spec.execute;
+      fo.max_steps = o_.max_steps;
+      fo.frames = o_.frames;
+      save_rollout_strip((std::filesystem::path(dir) / "rollout.png").string(), policy, id_.front(), fo);
+    }
+    r.eval_seconds = seconds_since(t0);
+    return true;
+  }
+
+  // Issue 7: "it prints a projected total after 20 steps". The evaluation
+  // part is bounded above: every trial failing (max_steps / execute replans),
+  // each replan timed on a model of the row's preset with random weights.
+  void project(std::size_t index, Clock::time_point called, Clock::time_point first_step, int64_t step) {
+    projected_ = true;
+    const double per_step = seconds_since(first_step) / static_cast<double>(kProjectAfter);
+    const int64_t total = o_.train.resolved_steps();
+    const double setup = std::chrono::duration<double>(first_step - called).count();
+    const double unit_seconds = setup + per_step * static_cast<double>(total);
+    int64_t trained_after = 0, evals_left = 0;
+    for (std::size_t i = index + 1; i < units_.size(); ++i) {
+      if (std::filesystem::exists(std::filesystem::path(unit_dir(units_[i].first, units_[i].second)) / "result.json"))
+        continue;
+      if (compare_row(units_[i].first).kind == CompareRowKind::Wam) {
+        ++trained_after;
+        ++evals_left;
+      }
+    }
+    const double eval_bound = eval_seconds_bound();
+    const double projected = projected_compare_seconds(seconds_since(start_), per_step * static_cast<double>(total - step),
+                                                       trained_after, unit_seconds, evals_left + 1, eval_bound);
+    o_.log(std::to_string(kProjectAfter) + " steps took " + compare_detail::fixed(per_step * kProjectAfter, 1) +
+           " s; projected total " + compare_detail::minutes(projected) + " (" + std::to_string(trained_after + 1) +
+           " WAM units of " + std::to_string(total) + " steps at " + compare_detail::fixed(per_step, 3) +
+           " s/step; closed-loop evaluation at most " + compare_detail::minutes(eval_bound) + " per unit)");
+  }
+
+  // Upper bound of one WAM unit's closed-loop evaluation: 2n trials that all
+  // run max_steps, replanning every `execute` steps, each replan a render plus
+  // a WamPolicy::act of the preset's architecture (random weights: the cost
+  // does not depend on them).
+  double eval_seconds_bound() const {
+    WamConfig cfg = wam_preset(o_.train.preset);
+    const FrameAutoencoderConfig& e = ev_->config();
+    cfg.grid_h = cfg.grid_w = e.grid();
+    cfg.video_channels = e.channels;
+    cfg.horizon = o_.train.spec.horizon;
+    cfg.future_frames = static_cast<int64_t>(o_.train.spec.future_offsets.size());
+    strata::Generator gen(0);
+    WamArtifact a;
+    a.model = std::make_shared<WorldActionModel<float>>(cfg, gen);
+    auto unit_stats = [](strata::Shape s) {
+      return Standardizer<float>::from_tensors(strata::zeros<float>(s), strata::ones<float>(s), "projection");
+    };
+    a.stats.video = unit_stats({cfg.video_channels});
+    a.stats.latent = unit_stats({cfg.latent_tokens, cfg.latent_dim});
+    a.stats.action = unit_stats({cfg.action_dim});
+    a.stats.proprio = unit_stats({cfg.proprio_dim});
+    a.ev_hash = module_fingerprint(ev_->state_dict());
+    const std::vector<Observation> obs = latency_observations(2, o_.frames);
+    const auto t0 = Clock::now();
+    RobotSim sim(id_.front().config, id_.front().seed);
+    render(sim.state(), o_.frames.width, o_.frames.height, o_.frames.render);
+    const double render_s = seconds_since(t0);
+    const LatencyReport l = measure_wam_latency(a, ev_, obs, o_.policy.euler_steps, 1);
+    const double per_replan = render_s + l.cached_ms / 1000.0;
+    const double replans = std::ceil(static_cast<double>(o_.max_steps) / static_cast<double>(o_.train.spec.execute));
+    return static_cast<double>(id_.size() + ood_.size()) * replans * per_replan;
+  }
+
+  void write_tables() const {
+    const std::vector<CompareSummary> s = summarize_compare(records_);
+    nlohmann::json recs = nlohmann::json::array(), rows = nlohmann::json::array();
+    for (const CompareRecord& r : records_) recs.push_back(to_json(r));
+    for (const CompareSummary& x : s)
+      rows.push_back({{"row", x.row},
+                      {"name", x.name},
+                      {"seeds", x.seeds},
+                      {"id", compare_detail::to_json(x.id)},
+                      {"ood", compare_detail::to_json(x.ood)},
+                      {"action_mse", compare_detail::number(x.action_mse)},
+                      {"action_mse_sd", compare_detail::number(x.action_mse_sd)},
+                      {"mean_predictor_mse", compare_detail::number(x.mean_predictor_mse)}});
+    const nlohmann::json j = {{"cache", o_.train.cache},
+                              {"prior", o_.train.prior},
+                              {"ev", o_.ev},
+                              {"preset", o_.train.preset},
+                              {"steps", o_.train.resolved_steps()},
+                              {"seeds", o_.resolved_seeds()},
+                              {"first_seed", o_.first_seed},
+                              {"trials_per_domain", o_.resolved_trials()},
+                              {"execute", o_.train.spec.execute},
+                              {"horizon", o_.train.spec.horizon},
+                              {"euler_steps", o_.policy.euler_steps},
+                              {"max_steps", o_.max_steps},
+                              {"eval_clips", o_.eval_clips},
+                              {"rows", rows},
+                              {"records", recs}};
+    write_text_atomic((std::filesystem::path(o_.out) / "compare.md").string(), compare_markdown(s));
+    write_text_atomic((std::filesystem::path(o_.out) / "compare.json").string(), j.dump(2) + "\n");
+  }
+
+  static constexpr int64_t kProjectAfter = 20;
+
+  CompareOptions o_;
+  std::vector<std::string> rows_;
+  std::vector<std::pair<std::string, uint64_t>> units_;  // (row, seed) in run order
+  std::vector<RobotScene> id_, ood_;
+  std::optional<FeatureCache> cache_;
+  std::shared_ptr<FrameAutoencoder<float>> ev_;
+  std::vector<CompareRecord> records_;
+  Clock::time_point start_;
+  bool projected_ = false;
+};
+
+inline CompareResult run_compare(const CompareOptions& options) { return CompareRunner(options).run(); }
+
+}  // namespace geolam
