@@ -15,6 +15,7 @@
 // caller's (it owns the statistics). The future stream is never run.
 #include <cstdint>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -79,33 +80,22 @@ class WorldActionModel : public strata::nn::Module<T> {
   WamSample<T> sample(const Tensor& v0, const strata::Tensor<int64_t>& task, const Tensor& q, const Tensor& eps_lat,
                       const Tensor& eps_act, int64_t steps, bool recompute_anchor = false) const {
     strata::NoGradGuard no_grad;
-    const int64_t B = eps_act.defined() && eps_act.ndim() == 3 ? eps_act.size(0) : 0;
-    const int64_t L = cfg_.latent_tokens, H = cfg_.horizon;
-    const int64_t nl = cfg_.latent ? L * cfg_.latent_dim : 0, na = H * cfg_.action_dim;
-    wam_detail::require_shape(eps_act, strata::Shape{B, H, cfg_.action_dim}, "WorldActionModel::sample",
-                              "the initial action noise");
-    if (cfg_.latent)
-      wam_detail::require_shape(eps_lat, strata::Shape{B, L, cfg_.latent_dim}, "WorldActionModel::sample",
-                                "the initial latent noise");
-    AnchorContext<T> ctx;
-    if (!recompute_anchor) ctx = video->anchor(v0, task);  // one pass per replan
-    // One state [B, nl + na]: the latent and action variables share τ.
-    Tensor x1 = eps_act.reshape({B, na});
-    if (cfg_.latent) x1 = strata::cat(std::vector<Tensor>{eps_lat.reshape({B, nl}), x1}, 1);
-    Tensor x0 = euler_integrate(x1.contiguous(), steps, [&](const Tensor& x, double tau) {
-      const AnchorContext<T> fresh = recompute_anchor ? video->anchor(v0, task) : AnchorContext<T>{};
-      const AnchorContext<T>& c = recompute_anchor ? fresh : ctx;
-      Tensor xl = cfg_.latent ? x.slice(1, 0, nl).reshape({B, L, cfg_.latent_dim}) : Tensor{};
-      Tensor xa = x.slice(1, nl, nl + na).reshape({B, H, cfg_.action_dim});
-      ActionPrediction<T> u = action->forward(c, xl, xa, strata::full<T>(strata::Shape{B}, static_cast<T>(tau)), task, q);
-      Tensor v = u.u_act.reshape({B, na});
-      if (cfg_.latent) v = strata::cat(std::vector<Tensor>{u.u_lat.reshape({B, nl}), v}, 1);
-      return v;
-    });
-    WamSample<T> out;
-    out.actions = x0.slice(1, nl, nl + na).reshape({B, H, cfg_.action_dim}).contiguous();
-    if (cfg_.latent) out.latent = x0.slice(1, 0, nl).reshape({B, L, cfg_.latent_dim}).contiguous();
-    return out;
+    if (!recompute_anchor) return sample(video->anchor(v0, task), task, q, eps_lat, eps_act, steps);  // one pass per replan
+    return integrate(task, q, eps_lat, eps_act, steps, [&]() { return video->anchor(v0, task); });
+  }
+
+  // The same from a C^t computed elsewhere (video->anchor()): the held-out
+  // evaluation pairs a sample with another sample's C^t (wam_eval.hpp) to
+  // measure how much the actions depend on the visual context. ctx holds one
+  // LayerKV [B, heads, Nv, head_dim] per Video-DiT layer.
+  WamSample<T> sample(const AnchorContext<T>& ctx, const strata::Tensor<int64_t>& task, const Tensor& q,
+                      const Tensor& eps_lat, const Tensor& eps_act, int64_t steps) const {
+    strata::NoGradGuard no_grad;
+    if (static_cast<int64_t>(ctx.layers.size()) != cfg_.video_depth)
+      throw std::invalid_argument("WorldActionModel::sample: the anchor context has " +
+                                  std::to_string(ctx.layers.size()) + " layers, the model " +
+                                  std::to_string(cfg_.video_depth));
+    return integrate(task, q, eps_lat, eps_act, steps, [&]() -> const AnchorContext<T>& { return ctx; });
   }
 
   // As above with the τ = 1 noise drawn from gen (latent first, then actions).
@@ -120,6 +110,37 @@ class WorldActionModel : public strata::nn::Module<T> {
   const WamConfig& config() const { return cfg_; }
 
  private:
+  // The coupled Euler integration of both modalities; context() gives the
+  // C^t of each step (the same cache, or a fresh anchor pass).
+  template <class Context>
+  WamSample<T> integrate(const strata::Tensor<int64_t>& task, const Tensor& q, const Tensor& eps_lat,
+                         const Tensor& eps_act, int64_t steps, Context&& context) const {
+    const int64_t B = eps_act.defined() && eps_act.ndim() == 3 ? eps_act.size(0) : 0;
+    const int64_t L = cfg_.latent_tokens, H = cfg_.horizon;
+    const int64_t nl = cfg_.latent ? L * cfg_.latent_dim : 0, na = H * cfg_.action_dim;
+    wam_detail::require_shape(eps_act, strata::Shape{B, H, cfg_.action_dim}, "WorldActionModel::sample",
+                              "the initial action noise");
+    if (cfg_.latent)
+      wam_detail::require_shape(eps_lat, strata::Shape{B, L, cfg_.latent_dim}, "WorldActionModel::sample",
+                                "the initial latent noise");
+    // One state [B, nl + na]: the latent and action variables share τ.
+    Tensor x1 = eps_act.reshape({B, na});
+    if (cfg_.latent) x1 = strata::cat(std::vector<Tensor>{eps_lat.reshape({B, nl}), x1}, 1);
+    Tensor x0 = euler_integrate(x1.contiguous(), steps, [&](const Tensor& x, double tau) {
+      const auto& c = context();
+      Tensor xl = cfg_.latent ? x.slice(1, 0, nl).reshape({B, L, cfg_.latent_dim}) : Tensor{};
+      Tensor xa = x.slice(1, nl, nl + na).reshape({B, H, cfg_.action_dim});
+      ActionPrediction<T> u = action->forward(c, xl, xa, strata::full<T>(strata::Shape{B}, static_cast<T>(tau)), task, q);
+      Tensor v = u.u_act.reshape({B, na});
+      if (cfg_.latent) v = strata::cat(std::vector<Tensor>{u.u_lat.reshape({B, nl}), v}, 1);
+      return v;
+    });
+    WamSample<T> out;
+    out.actions = x0.slice(1, nl, nl + na).reshape({B, H, cfg_.action_dim}).contiguous();
+    if (cfg_.latent) out.latent = x0.slice(1, 0, nl).reshape({B, L, cfg_.latent_dim}).contiguous();
+    return out;
+  }
+
   WamConfig cfg_;
 };
 
