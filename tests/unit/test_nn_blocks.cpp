@@ -248,6 +248,56 @@ TEST(NNDiT, Gradcheck) {
   EXPECT_TRUE(r) << r;
 }
 
+// forward_kv: the mixture-of-transformers path. Stream B (width 6) reads
+// stream A's (width 8) keys/values of the same layer; both have 2 heads of 3.
+TEST(NNDiT, ForwardKvExposesKeysAndReadsAnotherStreamsPrefix) {
+  Generator g(19);
+  const int64_t B = 2, Na = 3, Nb = 4;
+  nn::DiTConfig ca = dit_cfg(8, 2, 5), cb = dit_cfg(6, 2, 5);
+  ca.head_dim = cb.head_dim = 3;
+  ca.qk_norm = cb.qk_norm = nn::NormKind::rms_norm;
+  nn::DiTBlock<double> a(ca, g), b(cb, g);
+  randomize(a, 72, 0.3);
+  randomize(b, 73, 0.3);
+  auto xa = rn({B, Na, 8}, g), xb = rn({B, Nb, 6}, g), c = rn({B, 5}, g);
+
+  auto ra = a.forward_kv(xa, c);
+  EXPECT_EQ(ra.x.to_vector(), a(xa, c).to_vector());  // the same block
+  ASSERT_EQ(ra.own.keys.shape(), (Shape{B, 2, Na, 3}));
+  ASSERT_EQ(ra.own.values.shape(), (Shape{B, 2, Na, 3}));
+
+  // A prefix the mask hides changes nothing; a visible one does.
+  strata::AttentionOptions<double> hide;
+  strata::GroupMask m;
+  m.query_group_sizes = {Nb};
+  m.key_group_sizes = {Na, Nb};
+  m.allowed = strata::Tensor<bool>(Shape{1, 2});
+  m.allowed.set({0, 0}, false);
+  m.allowed.set({0, 1}, true);
+  hide.group = m;
+  const Vec alone = b.forward_kv(xb, c).x.to_vector();
+  expect_near(b.forward_kv(xb, c, &ra.own, hide).x.to_vector(), alone, 1e-12, "hidden prefix");
+  const Vec joint = b.forward_kv(xb, c, &ra.own).x.to_vector();
+  double diff = 0;
+  for (std::size_t i = 0; i < joint.size(); ++i) diff = std::max(diff, std::fabs(joint[i] - alone[i]));
+  EXPECT_GT(diff, 1e-3);
+  // B's own keys do not depend on the prefix (they come from xb alone).
+  EXPECT_EQ(b.forward_kv(xb, c, &ra.own).own.keys.to_vector(), b.forward_kv(xb, c).own.keys.to_vector());
+
+  strata::nn::AttentionKV<double> bad{rn({B, 2, Na, 4}, g), rn({B, 2, Na, 4}, g)};
+  EXPECT_THROW(b.forward_kv(xb, c, &bad), strata::ShapeError);
+
+  // Gradient reaches the prefix (it stays in the graph, unlike a KV cache).
+  auto r = module_gradcheck(
+      b,
+      [&](const In& in) {
+        strata::nn::AttentionKV<double> kv{in[2], in[3]};
+        return b.forward_kv(in[0], in[1], &kv, reference_impl()).x;
+      },
+      {rn({1, Nb, 6}, g), rn({1, 5}, g), rn({1, 2, Na, 3}, g), rn({1, 2, Na, 3}, g)});
+  EXPECT_TRUE(r) << r;
+}
+
 // ---------------------------------------------------------------- pooling
 
 TEST(NNPooling, MatchesNaiveMasksPaddingAndGradcheck) {

@@ -54,7 +54,7 @@ class ActionDiT : public strata::nn::Module<T> {
   std::shared_ptr<strata::nn::TimestepEmbedding<T>> t_embedder;
   std::shared_ptr<strata::nn::Embedding<T>> task_embedder;
   std::shared_ptr<strata::nn::MLP<T>> proprio_embedder;
-  std::shared_ptr<strata::nn::ModuleList<JointDiTBlock<T>, T>> blocks;
+  std::shared_ptr<strata::nn::ModuleList<strata::nn::DiTBlock<T>, T>> blocks;
   std::shared_ptr<AdaLNHead<T>> latent_head;  // null without latent tokens
   std::shared_ptr<AdaLNHead<T>> action_head;
 
@@ -76,9 +76,9 @@ class ActionDiT : public strata::nn::Module<T> {
     proprio_embedder = this->register_module(
         "proprio_embedder", std::make_shared<nn::MLP<T>>(cfg.proprio_dim, D, gen, nn::MLPActivation::gelu_tanh, D));
     proprio_embedder->reset_xavier(gen);
-    blocks = this->register_module("blocks", std::make_shared<nn::ModuleList<JointDiTBlock<T>, T>>());
-    JointDiTConfig bc{D, cfg.action_heads, cfg.action_head_dim, D, cfg.mlp_ratio, cfg.qk_norm};
-    for (int64_t i = 0; i < cfg.action_depth; ++i) blocks->push_back(std::make_shared<JointDiTBlock<T>>(bc, gen));
+    blocks = this->register_module("blocks", std::make_shared<nn::ModuleList<nn::DiTBlock<T>, T>>());
+    const nn::DiTConfig bc = wam_block_config(D, cfg.action_heads, cfg.action_head_dim, cfg.mlp_ratio, cfg.qk_norm);
+    for (int64_t i = 0; i < cfg.action_depth; ++i) blocks->push_back(std::make_shared<nn::DiTBlock<T>>(bc, gen));
     if (cfg.latent)
       latent_head = this->register_module("latent_head", std::make_shared<AdaLNHead<T>>(D, D, cfg.latent_dim, gen));
     action_head = this->register_module("action_head", std::make_shared<AdaLNHead<T>>(D, D, cfg.action_dim, gen));
@@ -134,7 +134,7 @@ class ActionDiT : public strata::nn::Module<T> {
       g.allowed.set({1, 2}, true);
       opt.group = g;
     }
-    for (std::size_t i = 0; i < blocks->size(); ++i) x = (*blocks)[i]->forward(x, c, &ctx.layers[i], opt).x;
+    for (std::size_t i = 0; i < blocks->size(); ++i) x = (*blocks)[i]->forward_kv(x, c, &ctx.layers[i], opt).x;
 
     ActionPrediction<T> out;
     const int64_t off = cfg_.latent ? L : 0;

@@ -78,7 +78,7 @@ class VideoDiT : public strata::nn::Module<T> {
   std::shared_ptr<strata::nn::Linear<T>> patch_embed;  // Cv -> video_width
   std::shared_ptr<strata::nn::TimestepEmbedding<T>> t_embedder;
   std::shared_ptr<strata::nn::Embedding<T>> task_embedder;
-  std::shared_ptr<strata::nn::ModuleList<JointDiTBlock<T>, T>> blocks;
+  std::shared_ptr<strata::nn::ModuleList<strata::nn::DiTBlock<T>, T>> blocks;
   std::shared_ptr<AdaLNHead<T>> final_layer;  // video_width -> Cv
 
   VideoDiT(const WamConfig& cfg, strata::Generator& gen) : cfg_(checked(cfg)) {
@@ -89,9 +89,9 @@ class VideoDiT : public strata::nn::Module<T> {
     t_embedder = this->register_module("t_embedder", std::make_shared<nn::TimestepEmbedding<T>>(D, gen, cfg.freq_dim));
     task_embedder = this->register_module("task_embedder", std::make_shared<nn::Embedding<T>>(cfg.num_tasks, D, gen));
     strata::nn::init::normal_(task_embedder->weight, gen, 0.0, 0.02);  // as DiT's class embedding
-    blocks = this->register_module("blocks", std::make_shared<nn::ModuleList<JointDiTBlock<T>, T>>());
-    JointDiTConfig bc{D, cfg.video_heads, cfg.video_head_dim, D, cfg.mlp_ratio, cfg.qk_norm};
-    for (int64_t i = 0; i < cfg.video_depth; ++i) blocks->push_back(std::make_shared<JointDiTBlock<T>>(bc, gen));
+    blocks = this->register_module("blocks", std::make_shared<nn::ModuleList<nn::DiTBlock<T>, T>>());
+    const nn::DiTConfig bc = wam_block_config(D, cfg.video_heads, cfg.video_head_dim, cfg.mlp_ratio, cfg.qk_norm);
+    for (int64_t i = 0; i < cfg.video_depth; ++i) blocks->push_back(std::make_shared<nn::DiTBlock<T>>(bc, gen));
     final_layer = this->register_module("final_layer", std::make_shared<AdaLNHead<T>>(D, D, cfg.video_channels, gen));
     // [1 + T, Nv, D]: token position on the E_v grid plus frame position.
     const int64_t F = 1 + cfg.future_frames, Nv = cfg.tokens_per_frame();
@@ -130,7 +130,7 @@ class VideoDiT : public strata::nn::Module<T> {
     opt.group = g;
     VideoPrediction<T> out;
     for (const auto& blk : *blocks) {
-      auto r = blk->forward(x, c, nullptr, opt);
+      auto r = blk->forward_kv(x, c, nullptr, opt);
       x = r.x;
       out.context.layers.push_back({r.own.keys.slice(2, 0, Nv), r.own.values.slice(2, 0, Nv)});
     }
@@ -151,7 +151,7 @@ class VideoDiT : public strata::nn::Module<T> {
     Tensor c = condition(std::vector<T>(static_cast<std::size_t>(B), T(0)), B, 1, task);
     AnchorContext<T> ctx;
     for (const auto& blk : *blocks) {
-      auto r = blk->forward(x, c);
+      auto r = blk->forward_kv(x, c);
       x = r.x;
       ctx.layers.push_back(r.own);
     }

@@ -1,22 +1,16 @@
 #pragma once
-// The two DiT pieces both streams of the world-action model are built from.
-//
-// JointDiTBlock: nn::DiTBlock's adaLN-Zero block (same parameter names and
-// initialization) whose attention step is opened up, because the
-// mixture-of-transformers layout needs two things nn::DiTBlock hides:
-//   - it hands back its own keys and values after QK-norm, exactly as its
-//     attention reads them (the Video DiT's anchor part of these is C^t);
-//   - it can read a prefix of foreign keys and values before its own (the
-//     Action DiT's layer i reads C^t of Video-DiT layer i, issue 7).
+// The pieces both streams of the world-action model share besides
+// nn::DiTBlock (whose forward_kv gives the mixture-of-transformers layout
+// what it needs: a layer's own keys and values after QK-norm, the Video DiT's
+// anchor part of which is C^t, and a prefix of the other stream's keys and
+// values, which Action-DiT layer i reads from Video-DiT layer i, issue 7).
 // Positions are added to the tokens before the first block, so these keys
 // already carry the positional encoding.
 //
 // AdaLNHead: DiT's FinalLayer, a non-affine LayerNorm modulated by c (shift,
 // scale) and a Linear, both zero-initialized, so a fresh model predicts zero
-// velocity.
-//
-// c is per sample, [B, d_c], or per group of tokens, [B, G, d_c] with G
-// dividing N (group g conditions tokens g·N/G .. (g+1)·N/G − 1), as in
+// velocity. c is per sample, [B, d_c], or per group of tokens, [B, G, d_c]
+// with G dividing N (group g conditions tokens g·N/G .. (g+1)·N/G − 1), as in
 // nn::DiTBlock: the Video DiT modulates per (sample, frame).
 #include <memory>
 #include <stdexcept>
@@ -34,9 +28,23 @@ inline constexpr double kTimeEmbeddingScale = 1000.0;
 
 // One attention layer's keys and values, [B, heads, M, head_dim] each.
 template <class T>
-struct LayerKV {
-  strata::Tensor<T> keys, values;
-};
+using LayerKV = strata::nn::AttentionKV<T>;
+
+// The blocks of both streams: nn::DiTBlock with head_dim free of the width
+// (the streams share heads × head_dim, not width), RMSNorm QK-norm when
+// qk_norm (as Fast-WAM's Wan backbone), conditioning of the stream's width.
+inline strata::nn::DiTConfig wam_block_config(int64_t width, int64_t heads, int64_t head_dim, int64_t mlp_ratio,
+                                              bool qk_norm) {
+  strata::nn::DiTConfig c;
+  c.dim = width;
+  c.num_heads = heads;
+  c.head_dim = head_dim;
+  c.cond_dim = width;
+  c.mlp_ratio = static_cast<double>(mlp_ratio);
+  c.mlp = strata::nn::MLPActivation::gelu_tanh;
+  if (qk_norm) c.qk_norm = strata::nn::NormKind::rms_norm;
+  return c;
+}
 
 namespace wam_detail {
 
@@ -64,109 +72,7 @@ strata::Tensor<T> modulate(const strata::Tensor<T>& h, const strata::Tensor<T>& 
   return strata::add(strata::mul(g, strata::add(scale, strata::scalar<T>(T(1)))), shift).reshape({B, N, D});
 }
 
-// h: [B, N, D], gate: [B, G, 1, D] -> h·gate, per group
-template <class T>
-strata::Tensor<T> gated(const strata::Tensor<T>& h, const strata::Tensor<T>& gate) {
-  const int64_t B = h.size(0), N = h.size(1), D = h.size(2), G = gate.size(1);
-  return strata::mul(h.reshape({B, G, N / G, D}), gate).reshape({B, N, D});
-}
-
 }  // namespace wam_detail
-
-struct JointDiTConfig {
-  int64_t dim = 0;
-  int64_t num_heads = 1;
-  int64_t head_dim = 0;  // free of dim: the two streams share heads x head_dim, not width
-  int64_t cond_dim = 0;
-  int64_t mlp_ratio = 4;
-  bool qk_norm = true;
-};
-
-template <class T = float>
-class JointDiTBlock : public strata::nn::Module<T> {
- public:
-  using Tensor = strata::Tensor<T>;
-  std::shared_ptr<strata::nn::LayerNorm<T>> norm1, norm2;
-  std::shared_ptr<strata::nn::MultiHeadAttention<T>> attn;
-  std::shared_ptr<strata::nn::MLP<T>> mlp;
-  std::shared_ptr<strata::nn::Linear<T>> modulation;  // "adaLN_modulation.1"
-
-  struct Output {
-    Tensor x;           // [B, N, dim]
-    LayerKV<T> own;     // this block's keys/values of x's tokens, [B, heads, N, head_dim]
-  };
-
-  JointDiTBlock(const JointDiTConfig& cfg, strata::Generator& gen) : cfg_(cfg) {
-    namespace nn = strata::nn;
-    nn::AttentionConfig ac;
-    ac.dim = cfg.dim;
-    ac.num_heads = cfg.num_heads;
-    ac.head_dim = cfg.head_dim;
-    if (cfg.qk_norm) ac.qk_norm = nn::NormKind::rms_norm;
-    norm1 = this->register_module("norm1", std::make_shared<nn::LayerNorm<T>>(cfg.dim, 1e-6, false));
-    attn = this->register_module("attn", std::make_shared<nn::MultiHeadAttention<T>>(ac, gen));
-    norm2 = this->register_module("norm2", std::make_shared<nn::LayerNorm<T>>(cfg.dim, 1e-6, false));
-    mlp = this->register_module("mlp", std::make_shared<nn::MLP<T>>(cfg.dim, cfg.mlp_ratio * cfg.dim, gen,
-                                                                     nn::MLPActivation::gelu_tanh));
-    auto seq = this->register_module("adaLN_modulation", std::make_shared<nn::Module<T>>());
-    modulation = seq->register_module("1", std::make_shared<nn::Linear<T>>(cfg.cond_dim, 6 * cfg.dim, gen));
-    // DiT's initialization, as nn::DiTBlock: xavier Linears, zero modulation.
-    attn->reset_xavier(gen);
-    mlp->reset_xavier(gen);
-    modulation->reset_zeros();
-  }
-
-  // x: [B, N, dim], c: [B, cond] or [B, G, cond]; prefix (optional): keys and
-  // values [B, heads, P, head_dim] placed before x's own, so opt's masks
-  // address P + N keys -> {x' [B, N, dim], x's keys/values [B, heads, N, head_dim]}
-  Output forward(const Tensor& x, const Tensor& c, const LayerKV<T>* prefix = nullptr,
-                 const strata::AttentionOptions<T>& opt = {}) const {
-    if (x.ndim() != 3 || x.size(2) != cfg_.dim)
-      throw std::invalid_argument("JointDiTBlock: expected tokens as [B, N, " + std::to_string(cfg_.dim) + "], got " +
-                                  x.shape().str());
-    const int64_t B = x.size(0), N = x.size(1), D = cfg_.dim, H = cfg_.num_heads, Dh = cfg_.head_dim;
-    const Tensor cg = wam_detail::as_groups(c, B, N, cfg_.cond_dim, "JointDiTBlock");
-    // adaLN-Zero (DiT): shift, scale, gate for attention, then for the MLP.
-    Tensor m = modulation->forward(strata::silu(cg)).reshape({B, cg.size(1), 1, 6 * D});
-    auto p = strata::chunk(m, 6, -1);
-    Tensor h = wam_detail::modulate(norm1->forward(x), p[0], p[1]);
-    auto qkv = strata::chunk(attn->qkv->forward(h), 3, -1);
-    auto heads = [&](const Tensor& t) { return t.reshape({B, N, H, Dh}).transpose(1, 2); };
-    Tensor q = heads(qkv[0]), k = heads(qkv[1]), v = heads(qkv[2]);
-    if (attn->q_norm) {
-      q = attn->q_norm->forward(q);
-      k = attn->k_norm->forward(k);
-    }
-    Tensor keys = k, values = v;
-    if (prefix != nullptr) {
-      check_prefix(*prefix, B);
-      keys = strata::cat(std::vector<Tensor>{prefix->keys, k}, 2);
-      values = strata::cat(std::vector<Tensor>{prefix->values, v}, 2);
-    }
-    Tensor o = strata::scaled_dot_product_attention(q, keys, values, opt);
-    o = attn->proj->forward(o.transpose(1, 2).reshape({B, N, H * Dh}));
-    Tensor y = strata::add(x, wam_detail::gated(o, p[2]));
-    y = strata::add(y, wam_detail::gated(mlp->forward(wam_detail::modulate(norm2->forward(y), p[3], p[4])), p[5]));
-    return {y, {k, v}};
-  }
-
-  const JointDiTConfig& config() const { return cfg_; }
-
- private:
-  void check_prefix(const LayerKV<T>& kv, int64_t B) const {
-    auto ok = [&](const Tensor& t) {
-      return t.defined() && t.ndim() == 4 && t.size(0) == B && t.size(1) == cfg_.num_heads &&
-             t.size(3) == cfg_.head_dim;
-    };
-    if (!ok(kv.keys) || !ok(kv.values) || kv.keys.shape() != kv.values.shape())
-      throw std::invalid_argument("JointDiTBlock: expected prefix keys and values as [" + std::to_string(B) + ", " +
-                                  std::to_string(cfg_.num_heads) + ", P, " + std::to_string(cfg_.head_dim) +
-                                  "], got keys " + (kv.keys.defined() ? kv.keys.shape().str() : "undefined") +
-                                  " and values " + (kv.values.defined() ? kv.values.shape().str() : "undefined"));
-  }
-
-  JointDiTConfig cfg_;
-};
 
 // DiT's FinalLayer. Names: "adaLN_modulation.1" (cond -> 2·dim), "linear" (dim -> out).
 template <class T = float>

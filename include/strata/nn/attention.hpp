@@ -24,6 +24,19 @@
 
 namespace strata::nn {
 
+// One attention layer's keys and values, [B, Hkv, M, Dh] each.
+template <class T>
+struct AttentionKV {
+  Tensor<T> keys, values;
+};
+
+// forward_kv's result: the attention output and this call's own keys/values.
+template <class T>
+struct AttendedKV {
+  Tensor<T> out;
+  AttentionKV<T> own;
+};
+
 struct AttentionConfig {
   int64_t dim = 0;           // width of the queries' input
   int64_t num_heads = 1;     // H
@@ -103,6 +116,46 @@ class MultiHeadAttention : public Module<T> {
   Tensor<T> operator()(const Tensor<T>& x, const AttentionOptions<T>& opt = {}, KVCache<T>* cache = nullptr,
                        int64_t layer = 0) const {
     return forward(x, opt, cache, layer);
+  }
+
+  // Self-attention that hands back its own keys and values exactly as the
+  // kernel reads them (after QK-norm) and, given a prefix, reads those keys
+  // and values before its own: the layer-wise joint attention of a mixture
+  // of transformers (pi0, Fast-WAM), where layer i of one stream attends to
+  // layer i of another. Unlike a KVCache the prefix stays in the graph, so
+  // gradient flows back into the stream that made it. Masks and key lengths
+  // in opt address the P + N keys.
+  // x: [B, N, dim], prefix: keys/values [B, Hkv, P, Dh]
+  //   -> {out [B, N, out_dim], own keys/values [B, Hkv, N, Dh]}
+  AttendedKV<T> forward_kv(const Tensor<T>& x, const AttentionKV<T>* prefix = nullptr,
+                           const AttentionOptions<T>& opt = {}) const {
+    check<ValueError>(!cfg_.cross, "MultiHeadAttention::forward_kv: self-attention only (this module has cross = true)");
+    check_input(x, cfg_.dim, "input");
+    const auto& c = cfg_;
+    auto parts = split(qkv->forward(x), std::vector<int64_t>{c.num_heads * c.head_dim, c.num_kv_heads * c.head_dim,
+                                                             c.num_kv_heads * c.head_dim},
+                       -1);
+    Tensor<T> qh = heads(parts[0], c.num_heads), kh = heads(parts[1], c.num_kv_heads);
+    const Tensor<T> vh = heads(parts[2], c.num_kv_heads);
+    if (q_norm) {
+      qh = q_norm->forward(qh);
+      kh = k_norm->forward(kh);
+    }
+    Tensor<T> keys = kh, values = vh;
+    if (prefix != nullptr) {
+      auto fits = [&](const Tensor<T>& t) {
+        return t.defined() && t.ndim() == 4 && t.size(0) == x.size(0) && t.size(1) == c.num_kv_heads &&
+               t.size(3) == c.head_dim;
+      };
+      check<ShapeError>(fits(prefix->keys) && fits(prefix->values) && prefix->keys.shape() == prefix->values.shape(),
+                        "MultiHeadAttention::forward_kv: expected prefix keys and values as [", x.size(0), ", ",
+                        c.num_kv_heads, ", P, ", c.head_dim, "], got ",
+                        prefix->keys.defined() ? prefix->keys.shape() : Shape{}, " and ",
+                        prefix->values.defined() ? prefix->values.shape() : Shape{});
+      keys = cat(std::vector<Tensor<T>>{prefix->keys, kh}, 2);
+      values = cat(std::vector<Tensor<T>>{prefix->values, vh}, 2);
+    }
+    return {output(x, scaled_dot_product_attention(qh, keys, values, opt)), {kh, vh}};
   }
 
   const AttentionConfig& config() const { return cfg_; }

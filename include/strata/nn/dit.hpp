@@ -12,6 +12,12 @@
 // dividing N: group g conditions the N/G contiguous tokens g·N/G ... (G = N is
 // per-token conditioning, G = frames is per-frame conditioning of a video).
 //
+// forward_kv is the same block in a mixture of transformers (pi0, Fast-WAM):
+// it hands back the attention's own keys and values after QK-norm, and can
+// read another stream's keys and values of the same layer before its own
+// (MultiHeadAttention::forward_kv). head_dim is then free of dim, since two
+// streams of different widths share heads × head_dim.
+//
 // Names match the reference implementation: "norm1", "attn.qkv", "attn.proj",
 // "norm2", "mlp.fc1", "mlp.fc2", "adaLN_modulation.1" (index 1 because the
 // reference's nn.Sequential holds the SiLU at 0).
@@ -29,6 +35,7 @@ struct DiTConfig {
   int64_t num_heads = 1;
   int64_t num_kv_heads = 0;  // 0 means num_heads
   int64_t cond_dim = 0;      // width of c; 0 means dim
+  int64_t head_dim = 0;      // 0 means dim / num_heads
   double mlp_ratio = 4.0;
   MLPActivation mlp = MLPActivation::gelu_tanh;  // as DiT
   std::optional<NormKind> qk_norm;
@@ -51,6 +58,7 @@ class DiTBlock : public Module<T> {
     ac.num_heads = cfg.num_heads;
     ac.num_kv_heads = cfg.num_kv_heads;
     ac.qk_norm = cfg.qk_norm;
+    ac.head_dim = cfg.head_dim;
     norm1 = this->register_module("norm1", std::make_shared<LayerNorm<T>>(cfg.dim, 1e-6, false));
     attn = this->register_module("attn", std::make_shared<MultiHeadAttention<T>>(ac, gen));
     norm2 = this->register_module("norm2", std::make_shared<LayerNorm<T>>(cfg.dim, 1e-6, false));
@@ -67,6 +75,17 @@ class DiTBlock : public Module<T> {
 
   // x: [B, N, dim], c: [B, cond_dim] or [B, G, cond_dim] (G divides N) -> [B, N, dim]
   Tensor<T> forward(const Tensor<T>& x, const Tensor<T>& c, const AttentionOptions<T>& opt = {}) const {
+    return forward_kv(x, c, nullptr, opt).x;
+  }
+
+  struct Joint {
+    Tensor<T> x;           // [B, N, dim]
+    AttentionKV<T> own;    // this block's keys/values of x's tokens, [B, Hkv, N, Dh]
+  };
+  // As forward, with prefix (optional) keys/values [B, Hkv, P, Dh] read
+  // before x's own (opt's masks address P + N keys) -> {x', x's keys/values}
+  Joint forward_kv(const Tensor<T>& x, const Tensor<T>& c, const AttentionKV<T>* prefix = nullptr,
+                   const AttentionOptions<T>& opt = {}) const {
     check<ShapeError>(x.ndim() == 3 && x.size(2) == dim_, "DiTBlock: expected x as [B, N, ", dim_, "], got ",
                       x.shape());
     check<ShapeError>((c.ndim() == 2 || c.ndim() == 3) && c.size(0) == x.size(0) && c.size(-1) == cond_dim_,
@@ -83,8 +102,9 @@ class DiTBlock : public Module<T> {
       return add(mul(h.reshape(grouped), add(scale, detail::scalar_tensor(T(1)))), shift).reshape(flat);
     };
     auto gated = [&](const Tensor<T>& h, const Tensor<T>& gate) { return mul(h.reshape(grouped), gate).reshape(flat); };
-    Tensor<T> h = add(x, gated(attn->forward(modulate(norm1->forward(x), p[0], p[1]), opt), p[2]));
-    return add(h, gated(mlp->forward(modulate(norm2->forward(h), p[3], p[4])), p[5]));
+    AttendedKV<T> a = attn->forward_kv(modulate(norm1->forward(x), p[0], p[1]), prefix, opt);
+    Tensor<T> h = add(x, gated(a.out, p[2]));
+    return {add(h, gated(mlp->forward(modulate(norm2->forward(h), p[3], p[4])), p[5])), std::move(a.own)};
   }
   Tensor<T> operator()(const Tensor<T>& x, const Tensor<T>& c, const AttentionOptions<T>& opt = {}) const {
     return forward(x, c, opt);
