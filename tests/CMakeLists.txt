@@ -143,8 +143,12 @@ set(STRATA_TESTS
   "test_geolam_probe|unit|geolam/test_probe.cpp|geolam::common,strata::nlopt"
   "test_geolam_wam_data|unit|geolam/test_wam_data.cpp,geolam/test_frame_autoencoder.cpp|geolam::common"
   "test_geolam_wam_model|unit|geolam/test_wam_model.cpp|geolam::common"
+  "test_geolam_wam_policy|unit|geolam/test_wam_policy.cpp|geolam::common"
+  "test_geolam_wam_train_data|unit|geolam/test_wam_train_data.cpp|geolam::common"
+  "test_geolam_wam_cache|unit|geolam/test_wam_cache.cpp|geolam::common"
   # End-to-end LAM training runs (seconds of training each): release build only
   "test_geolam_lam_train|integration|geolam/test_lam_train.cpp|geolam::common"
+  "test_geolam_wam_train|integration|geolam/test_wam_train.cpp|geolam::common"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
