@@ -28,7 +28,7 @@
 #include <string>
 #include <vector>
 
-#include "commands.hpp"
+#include "geolam/cli/commands.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/lam/lam_export.hpp"
 #include "geolam/lam/lam_trainer.hpp"

@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "commands.hpp"
+#include "geolam/cli/commands.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/lam/lam_export.hpp"
 #include "geolam/probe/probe_report.hpp"

@@ -13,8 +13,8 @@
 #include <optional>
 #include <string>
 
-#include "cli_checks.hpp"
-#include "commands.hpp"
+#include "geolam/cli/cli_checks.hpp"
+#include "geolam/cli/commands.hpp"
 #include "geolam/lam/lam_trainer.hpp"
 
 namespace {
@@ -89,7 +89,9 @@ const geolam::cli::RegisterCommand reg{10, [](CLI::App& app) {
   sub->add_option("--seed", o.seed, "Seed of the initialization and of the batch order")
       ->check(unsigned_integer())
       ->capture_default_str();
-  sub->add_option("--lambda-pixel", o.lambda_pixel, "λ_pixel, the weight of L_pixel")
+  sub->add_option("--lambda-pixel", o.lambda_pixel,
+                  "λ_pixel, the weight of L_pixel (the default balances its gradient at the IDM against L_geo's on "
+                  "standardized M*; see lam_train_options.hpp)")
       ->check(positive_real(true))
       ->capture_default_str();
   sub->add_option("--geo-hold", o.geo_hold,

@@ -1,6 +1,6 @@
 // geolam_lam: GeoLAM's latent-action model — train it, probe its codes,
 // run the ablation. Each subcommand lives in its own cmd_*.cpp and
-// registers itself (commands.hpp), so this file knows none of them. A
+// registers itself (geolam/cli/commands.hpp), so this file knows none of them. A
 // subcommand reports failure by throwing: a std::exception is printed and
 // exits 1; CLI::RuntimeError(code) exits with `code` (e.g. 130 after SIGINT).
 //
@@ -11,7 +11,7 @@
 #include <exception>
 #include <iostream>
 
-#include "commands.hpp"
+#include "geolam/cli/commands.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"GeoLAM's latent-action model on a frozen geometric foundation model: train it on action-free clips, "

@@ -32,7 +32,7 @@
 #include "geolam/gfm/gfm_io.hpp"
 #include "geolam/gfm/pretrain.hpp"
 #include "geolam/gfm/preview.hpp"
-#include "cli_checks.hpp"
+#include "geolam/cli/cli_checks.hpp"
 
 namespace fs = std::filesystem;
 using geolam::GfmBatch;

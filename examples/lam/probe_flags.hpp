@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <nlohmann/json.hpp>
 
-#include "cli_checks.hpp"
+#include "geolam/cli/cli_checks.hpp"
 #include "geolam/probe/probe_data.hpp"
 #include "geolam/probe/probe_suite.hpp"
 

@@ -1,7 +1,8 @@
 #pragma once
-// geolam_lam's subcommands. Each cmd_*.cpp file adds one subcommand to the
-// program through a static RegisterCommand, so main.cpp needs no list of them
-// and a subcommand lives in the file named for it:
+// Subcommands of the GeoLAM programs (geolam_lam, geolam_wam). Each cmd_*.cpp
+// file adds one subcommand to its program through a static RegisterCommand,
+// so main.cpp needs no list of them and a subcommand lives in the file named
+// for it (each program links only its own cmd_*.cpp, so has its own list):
 //
 //   static const geolam::cli::RegisterCommand reg{20, [](CLI::App& app) {
 //     auto* sub = app.add_subcommand("probe", "...");
@@ -9,7 +10,7 @@
 //     sub->callback([opts] { run_probe(*opts); });
 //   }};
 //
-// `order` fixes the order of the subcommands in --help (train 10, probe 20, ablate 30).
+// `order` fixes the order of the subcommands in --help (geolam_lam: train 10, probe 20, ablate 30).
 #include <CLI/CLI.hpp>
 
 #include <algorithm>

@@ -1,6 +1,6 @@
 #pragma once
-// CLI11 checks shared by the latent-action programs (geolam_pretrain_gfm and
-// geolam_lam's subcommands). CLI11's own number validators print their range
+// CLI11 checks shared by the GeoLAM programs (geolam_pretrain_gfm, geolam_lam,
+// geolam_wam). CLI11's own number validators print their range
 // as a 300-digit double and accept "-3" for an unsigned option (it wraps);
 // these say plainly what was expected and what came.
 #include <CLI/CLI.hpp>

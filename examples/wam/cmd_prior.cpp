@@ -1,0 +1,103 @@
+// geolam_wam prior: the video prior, the stand-in for the paper's Wan2.2-5B
+// initialization (wam/video_prior.hpp): the Video DiT pretrained with L_vid
+// alone on the action-free clips of the cache (human clips and the robot
+// training demos' frames, no actions), saved once and loaded by every row of
+// the comparison.
+//
+//   geolam_wam prior --cache runs/cache.safetensors --out runs/prior.safetensors
+//   geolam_wam prior --cache runs/cache.safetensors --out runs/prior_small.safetensors --preset small
+#include <CLI/CLI.hpp>
+
+#include <cmath>
+#include <iostream>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "geolam/cli/commands.hpp"
+#include "geolam/wam/feature_cache.hpp"
+#include "geolam/wam/video_prior.hpp"
+#include "wam_cli.hpp"
+
+namespace {
+
+struct PriorArgs {
+  std::string cache, out, preset = "tiny", config;
+  geolam::VideoPriorOptions o;
+  std::optional<int64_t> steps;
+  geolam::cli::RunFlags run;
+};
+
+// The preset's step count: tiny keeps VideoPriorOptions' default, small runs
+// five times as long (its Video DiT is about ten times larger).
+int64_t preset_steps(const std::string& preset) {
+  return preset == "small" ? 1000 : geolam::VideoPriorOptions{}.steps;
+}
+
+void run_prior(PriorArgs a) {
+  using geolam::cli::kWamProgram;
+  geolam::cli::require_parent_folder(a.out, "--out");
+  a.run.apply();
+  const geolam::WamConfig cfg = geolam::cli::wam_config_from(a.preset, a.config);
+  a.o.steps = a.steps.value_or(preset_steps(a.preset));
+  const geolam::FeatureCache cache = geolam::FeatureCache::load(a.cache);
+  std::cerr << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
+            << cfg.video_depth << "), " << a.o.steps << " steps of " << a.o.batch << " clips, "
+            << strata::get_num_threads() << " threads; cache " << cache.hash() << "\n";
+  auto bar = a.run.bar(a.o.steps, "prior");
+  const geolam::VideoPriorResult r =
+      geolam::train_video_prior(cache, cfg, a.o, a.out, [&](int64_t, double loss) {
+        if (bar) bar->update(1, {{"L_vid", loss}});
+      });
+  if (bar) bar->finish();
+  std::cout << "video prior: " << r.steps << " steps in " << r.seconds << " s, L_vid " << r.loss_head
+            << " (first steps) -> " << r.loss_tail << " (last steps); saved '" << r.path << "'\n";
+}
+
+const geolam::cli::RegisterCommand reg{30, [](CLI::App& app) {
+  auto args = std::make_shared<PriorArgs>();
+  geolam::VideoPriorOptions& o = args->o;
+  using geolam::cli::at_least;
+  using geolam::cli::positive_real;
+  using geolam::cli::unsigned_integer;
+  CLI::App* sub = app.add_subcommand(
+      "prior", "Pretrain the Video DiT with video-only flow matching (L_vid, clean anchor) on the cache's "
+               "action-free clips: the video prior every WAM row starts from");
+  sub->footer(
+      "Clips: every anchor of every prior episode (human clips, videos and the robot training demos' frames), "
+      "futures clamped at episode ends. Unconditioned: the task embedder is left out of the update (Fast-WAM's "
+      "Wan prior is text-conditioned; action-free video has no task). The file records E_v's hash and the Video "
+      "DiT's configuration; train --prior checks both.");
+  sub->add_option("--cache", args->cache, "Feature cache (geolam_wam cache)")->required()->check(CLI::ExistingFile);
+  sub->add_option("--out", args->out, "Prior weights file to write (safetensors)")->required();
+  geolam::cli::add_preset_flags(sub, args->preset, args->config, "; also sets the step count (tiny 200, small 1000)");
+  sub->add_option("--steps", args->steps, "Optimizer steps (default: the preset's)")->check(at_least(1));
+  sub->add_option("--batch", o.batch, "Clips per step")->check(at_least(1))->capture_default_str();
+  sub->add_option("--lr", o.lr, "Peak AdamW learning rate")->check(positive_real())->capture_default_str();
+  sub->add_option("--min-lr-ratio", o.min_lr_ratio, "The cosine ends at lr x this, in [0, 1]")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  sub->add_option("--warmup", o.warmup, "Steps of linear lr warmup")->check(at_least(0))->capture_default_str();
+  sub->add_option("--weight-decay", o.weight_decay, "AdamW weight decay")
+      ->check(positive_real(true))
+      ->capture_default_str();
+  sub->add_option("--clip-grad", o.clip_grad, "Max global gradient norm (0: no clipping)")
+      ->check(positive_real(true))
+      ->capture_default_str();
+  sub->add_option("--seed", o.seed, "Seed of the initialization, batches and noise")
+      ->check(unsigned_integer())
+      ->capture_default_str();
+  sub->add_option("--holdout", o.holdout_fraction,
+                  "Share of the robot demos held out (their frames stay out of the prior, as they do out of WAM "
+                  "training); must equal train's --holdout")
+      ->check(CLI::Range(0.0, 0.99))
+      ->capture_default_str();
+  sub->add_option("--split-seed", o.split_seed, "Seed of the held-out split; must equal train's --split-seed")
+      ->check(unsigned_integer())
+      ->capture_default_str();
+  geolam::cli::add_clip_flags(sub, o.spec, /*future_only=*/true);
+  args->run.add_to(sub);
+  sub->callback([args] { run_prior(*args); });
+}};
+
+}  // namespace
