@@ -4,6 +4,9 @@
 // pretrained here for 150 steps (GfmPretrainer on the same frames):
 //   - the clip source: human clips only, the held-out split by episode,
 //     batches equal to the frames and tokens they come from;
+//   - M* standardized per channel with training-split statistics (round
+//     trip, invalid regions 0, the statistics in the checkpoint), and the
+//     λ_pixel default that balances the two losses;
 //   - resume: a run stopped by SIGINT and resumed ends with the bitwise
 //     parameters of an uninterrupted run;
 //   - bad input (corrupt checkpoint, missing dataset, broken config, a fresh
@@ -216,6 +219,87 @@ TEST_F(LamTrainTest, ClipSourceRejectsTokensOfAnotherDataset) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("another dataset"), std::string::npos) << e.what();
   }
+}
+
+TEST_F(LamTrainTest, TeacherTargetsAreStandardizedWithTrainingSplitStatistics) {
+  LamClipSource data({.data = (root / "data").string(), .tokens = (root / "tokens").string(), .image_size = kSize});
+  const Standardizer<float> st = data.token_standardizer();
+  ASSERT_EQ(st.mean().shape(), (strata::Shape{7}));
+  // The statistics are those of the valid regions of the training clips, per channel.
+  std::vector<int64_t> all(data.train().size());
+  for (std::size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int64_t>(i);
+  const LamBatch<float> raw = data.batch(data.train(), all);
+  const std::vector<float> t = raw.tokens.to_vector(), v = raw.valid.to_vector();
+  for (int64_t c = 0; c < 7; ++c) {
+    double n = 0, s1 = 0, s2 = 0;
+    for (std::size_t i = 0; i < v.size(); ++i)
+      if (v[i] > 0) {
+        n += 1;
+        s1 += t[i * 7 + c];
+      }
+    const double mean = s1 / n;
+    for (std::size_t i = 0; i < v.size(); ++i)
+      if (v[i] > 0) s2 += (t[i * 7 + c] - mean) * (t[i * 7 + c] - mean);
+    EXPECT_NEAR(st.mean().data()[c], mean, 1e-6) << "channel " << c;
+    EXPECT_NEAR(st.std().data()[c], std::sqrt(s2 / n), 1e-6) << "channel " << c;
+  }
+  // Held-out clips are standardized with the training statistics, not their own
+  // (positive control: their own statistics differ).
+  std::vector<int64_t> held(data.held_out().size());
+  for (std::size_t i = 0; i < held.size(); ++i) held[i] = static_cast<int64_t>(i);
+  const LamBatch<float> h = data.batch(data.held_out(), held);
+  const Standardizer<float> own = Standardizer<float>::fit(h.tokens.reshape({-1, 7}), 1, h.valid.reshape({-1}));
+  EXPECT_NE(own.mean().to_vector(), st.mean().to_vector());
+  LamBatch<float> z = h;
+  standardize_tokens(z, st);
+  // Round trip: inverting gives M* back on the valid regions; invalid ones stay 0.
+  const std::vector<float> back = st.inverse_transform(z.tokens).to_vector(), orig = h.tokens.to_vector(),
+                           zs = z.tokens.to_vector(), hv = h.valid.to_vector();
+  int64_t invalid = 0;
+  for (std::size_t i = 0; i < hv.size(); ++i)
+    for (int64_t c = 0; c < 7; ++c) {
+      const std::size_t j = i * 7 + static_cast<std::size_t>(c);
+      if (hv[i] > 0) {
+        ASSERT_NEAR(back[j], orig[j], 1e-5) << "region " << i << " channel " << c;
+      } else {
+        ++invalid;
+        ASSERT_EQ(zs[j], 0.0f) << "region " << i << " channel " << c;
+      }
+    }
+  EXPECT_GT(invalid, 0) << "no invalid region: the masking was not exercised";
+  // A batch without tokens is left alone.
+  LamBatch<float> none = LamClipSource({.data = (root / "data").string(), .tokens = "", .image_size = kSize}).batch(
+      data.train(), {0});
+  standardize_tokens(none, st);
+  EXPECT_FALSE(none.has_geometry());
+
+  // The run's checkpoint records the statistics (so its h_geo's units are known), bit for bit;
+  // a run without tokens records none.
+  LamTrainOptions o = options("standardized");
+  o.steps = 2;
+  const LamTrainResult r = train_lam(o);
+  const Standardizer<float> saved = lam_geo_standardization(r.checkpoint);
+  ASSERT_TRUE(saved.fitted());
+  EXPECT_EQ(saved.mean().to_vector(), st.mean().to_vector());
+  EXPECT_EQ(saved.std().to_vector(), st.std().to_vector());
+  LamTrainOptions video = options("no-tokens");
+  video.tokens = "";
+  video.steps = 1;
+  EXPECT_FALSE(lam_geo_standardization(train_lam(video).checkpoint).fitted());
+}
+
+TEST_F(LamTrainTest, DefaultsBalanceTheTwoLosses) {
+  // The defaults of lam_train_options.hpp (measured there): λ_pixel scaled so
+  // L_pixel's gradient at the IDM is comparable to L_geo's on standardized M*,
+  // in both presets and for a default-constructed run.
+  EXPECT_EQ(LamTrainOptions{}.lambda_pixel, kDefaultLambdaPixel);
+  for (const char* preset : {"tiny", "small"})
+    EXPECT_EQ(lam_train_preset(preset).lambda_pixel, kDefaultLambdaPixel) << preset;
+  EXPECT_GT(kDefaultLambdaPixel, 1.0);
+  // The λ_geo schedule still holds, then ramps to 1.
+  const LamTrainOptions t = lam_train_preset("tiny");
+  EXPECT_EQ(lambda_geo(t.resolved_geo_hold() - 1, t.resolved_geo_hold(), t.resolved_geo_ramp()), 0.0);
+  EXPECT_EQ(lambda_geo(t.steps - 1, t.resolved_geo_hold(), t.resolved_geo_ramp()), 1.0);
 }
 
 TEST_F(LamTrainTest, ResumedRunEndsBitwiseEqualToAnUninterruptedOne) {

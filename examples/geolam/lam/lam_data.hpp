@@ -26,6 +26,14 @@
 // Frames are kept in memory as u8 at the model's image size (box-filtered
 // down when the dataset is larger): a few MB for the demo, ~80 MB for 200
 // human clips of 32 frames at 64x64.
+//
+// The teacher targets are standardized per channel before L_geo sees them
+// (token_standardizer, standardize_tokens): the tokenizer's cues have very
+// different ranges (on the demo's clips δ3d and δ2d have a spread of 0.15–0.18,
+// δn 0.0026, δm 0.17 about a mean of 0.19), so a raw MSE is dominated by a few
+// channels, ignores δn, and its scale depends on the tokenizer's bounds. With
+// training-split statistics (as LARYBench standardizes its regression targets)
+// every channel counts alike and the mean predictor scores L_geo ≈ 1.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -38,6 +46,7 @@
 #include <strata/strata.hpp>
 
 #include "../data/dataset.hpp"
+#include "../data/standardizer.hpp"
 #include "../data/endpoints.hpp"
 #include "../gfm/frame_source.hpp"
 #include "../gfm/images.hpp"
@@ -125,7 +134,23 @@ class LamClipSource {
     return std::binary_search(held_episodes_.begin(), held_episodes_.end(), episode);
   }
 
-  // clips[idx[i]] for each i -> a batch: images [B,3,S,S] in [0,1], and with tokens M* [B,R,7], valid [B,R].
+  // Per-channel mean and spread of M* over the valid regions of the training
+  // clips (held-out clips never enter): the statistics standardize_tokens
+  // applies to every batch, training and held-out alike. [channels] each.
+  Standardizer<float> token_standardizer() const {
+    if (!has_geometry()) throw std::logic_error("LamClipSource::token_standardizer: the data has no tokens");
+    const int64_t r = tokens_.size(1), ch = tokens_.size(2), n = static_cast<int64_t>(train_.size());
+    strata::Tensor<float> x({n * r, ch}), mask({n * r});
+    for (int64_t i = 0; i < n; ++i) {
+      const int64_t row = train_[static_cast<std::size_t>(i)].row;
+      std::copy(tokens_.data() + row * r * ch, tokens_.data() + (row + 1) * r * ch, x.data() + i * r * ch);
+      std::copy(valid_.data() + row * r, valid_.data() + (row + 1) * r, mask.data() + i * r);
+    }
+    return Standardizer<float>::fit(x, 1, mask);  // throws when no training region is valid
+  }
+
+  // clips[idx[i]] for each i -> a batch: images [B,3,S,S] in [0,1], and with tokens M* [B,R,7] (as in the
+  // token files; the trainer standardizes them, standardize_tokens), valid [B,R].
   LamBatch<float> batch(const std::vector<LamClip>& clips, const std::vector<int64_t>& idx) const {
     std::vector<LamClip> picked;
     picked.reserve(idx.size());
@@ -279,5 +304,13 @@ class LamClipSource {
   strata::Tensor<float> tokens_, valid_;  // [rows, R, 7], [rows, R]
   LamDataSummary summary_;
 };
+
+// M* -> (M* − mean) / std per channel (LamClipSource::token_standardizer's
+// statistics); invalid regions stay 0, as in the token files (L_geo skips them).
+// A batch without tokens is left as it is.
+inline void standardize_tokens(LamBatch<float>& b, const Standardizer<float>& s) {
+  if (!b.has_geometry()) return;
+  b.tokens = strata::mul(s.transform(b.tokens), b.valid.unsqueeze(2)).contiguous();  // [B, R, ch] · [B, R, 1]
+}
 
 }  // namespace geolam

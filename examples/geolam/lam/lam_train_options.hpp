@@ -16,6 +16,25 @@
 // 2e-3 -> 0.01030 vs 0.01076 (loss 0.0189 -> 0.0143); 5e-3 -> 0.01077 vs
 // 0.01112; 1e-2 collapses (Z unused, 0.01094 for both). Hence 2e-3 for tiny,
 // with clipping at norm 1; small (batch 32) uses 1e-3.
+//
+// Balancing L_pixel and L_geo (Eq. training_objective; the paper gives no
+// λ_pixel). M* is standardized per channel with training-split statistics
+// (lam_data.hpp), as LARYBench and most regression heads standardize their
+// targets, so L_geo is O(1) per element (the mean predictor scores 1). L_pixel
+// is an MSE of images in [0, 1] and stays ~0.015. λ_pixel then follows the
+// usual multi-task practice of weighting the terms so their gradients on the
+// shared layers are of one size (the premise of GradNorm, Chen et al. 2018;
+// fixed here from one measurement rather than adapted online). Measured at
+// tiny (demo data, seeds 0 and 1), gradient norms at the shared encoder
+// (E_s, IDM, compression) once λ_geo = 1: |∇L_geo| / |∇L_pixel| had a median
+// of 40 (26 to 59 over six runs; 2 with raw M*, whose L_geo sat at its floor of
+// ~0.02). λ_pixel = 40 makes the ratio 0.7–1.2 (median per run). It also
+// cuts to ~46x (from ~2000x) the burst at the switch-on, when the untrained
+// h_geo's error reaches the IDM. Held-out L_pixel with the clip's own Z,
+// full objective, seeds 0/1: 0.01101/0.01286 raw with λ_pixel = 1,
+// 0.01124/0.01169 standardized with λ_pixel = 1, 0.01084/0.01111 standardized
+// with λ_pixel = 40. The pixel-only objective gave 0.01169/0.01107. Under AdamW
+// the weights act only through this ratio (and through clipping).
 #include <algorithm>
 #include <cstdint>
 #include <functional>
@@ -27,6 +46,9 @@
 #include "lam_objective.hpp"
 
 namespace geolam {
+
+// λ_pixel of Eq. (training_objective) by default (the balance note above; λ_geo ramps 0 -> 1).
+inline constexpr double kDefaultLambdaPixel = 40.0;
 
 struct LamTrainOptions {
   std::string data;    // dataset folder (geolam_data generate / from-videos)
@@ -40,7 +62,7 @@ struct LamTrainOptions {
   int64_t steps = 300, batch = 16;
   double lr = 2e-3;
   uint64_t seed = 0;               // initialization and batch order
-  double lambda_pixel = 1.0;
+  double lambda_pixel = kDefaultLambdaPixel;
   int64_t geo_hold = -1, geo_ramp = -1;  // λ_geo schedule; -1: scaled from the paper (see above)
   int64_t warmup = -1;                   // lr warmup steps; -1: 5% of the steps
   double min_lr_ratio = 0.1;
@@ -103,9 +125,17 @@ struct LamTrainOptions {
 };
 
 // The training defaults of a preset (the model's come from lam_preset):
-// tiny trains in about half a minute on two cores (300 steps, ~10 steps/s);
-// small at ~1.6 s per step of 32 clips (benchmarks/geolam_lam.cpp, a loaded
-// machine) takes ~10 minutes for its 400 steps.
+// tiny trains in about half a minute on two cores (300 steps, ~10 steps/s).
+// small, measured with `geolam_lam train --preset small --threads 2` on a quiet
+// machine (load ~1.3): 0.26 s per step of 32 clips with the full objective,
+// 0.19 s with feature-f01 (no decoder). Its 400 steps take ~1.7 min. The
+// ablation (`ablate --preset small --seeds 2`: 5 trained rows x 2 seeds x 400
+// steps, plus the untrained row and 12 encoder probes of ~16 s each at the
+// probe defaults on 8 + 8 episodes) comes to ~15 min of training and ~18 min
+// in all, inside the 60 minutes on 2 cores.
+// benchmarks/geolam_lam.cpp measured 1.6 s per step at load 6. At that
+// speed the same run takes ~100 min, so run it when the machine is not
+// shared; the presets are not changed.
 inline LamTrainOptions lam_train_preset(const std::string& name) {
   LamTrainOptions o;
   o.preset = name;

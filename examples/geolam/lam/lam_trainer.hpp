@@ -6,7 +6,9 @@
 //
 //   <out>/checkpoints/checkpoint-<step>.safetensors   the last keep_checkpoints
 //   <out>/metrics.jsonl      train rows (loss terms, lambda_pixel, lambda_geo in force, lr, grad_norm)
-//                            and eval rows (held-out L_pixel with the own / a shuffled Z, lam_eval.hpp)
+//                            and eval rows (held-out L_pixel with the own / a shuffled Z, lam_eval.hpp);
+//                            L_geo is on M* standardized with training-split statistics (lam_data.hpp),
+//                            so 1 is what predicting the training mean scores
 //   <out>/encoder.safetensors  the frozen latent-action encoder (lam_export.hpp), written at the end
 //
 // A run is a function of its options: batches come from the seeded loader,
@@ -88,10 +90,19 @@ inline LamConfig model_config(const LamTrainOptions& o) {
   return cfg;
 }
 
+// The standardization of M* as JSON {"mean": [ch], "std": [ch]}, or null
+// without one (no tokens).
+inline nlohmann::json standardization_json(const Standardizer<float>& s) {
+  if (!s.fitted()) return nullptr;
+  return {{"mean", s.mean().to_vector()}, {"std", s.std().to_vector()}};
+}
+
 // What a checkpoint must agree with to be resumed: everything that changes
-// the numbers of the run (not where it logs or how often it saves).
+// the numbers of the run (not where it logs or how often it saves). It holds
+// the M* standardization too, so a checkpoint says in which units its h_geo
+// predicts (lam_geo_standardization) and a resume on other tokens fails.
 inline nlohmann::json run_identity(const LamTrainOptions& o, const LamConfig& cfg, const std::string& gfm_hash,
-                                   const LamClipSource& data) {
+                                   const LamClipSource& data, const Standardizer<float>& geo_standardization) {
   return {{"model", cfg},
           {"objective", objective_name(o.objective)},
           {"steps", o.steps},
@@ -110,6 +121,7 @@ inline nlohmann::json run_identity(const LamTrainOptions& o, const LamConfig& cf
           {"split_seed", o.split_seed},
           {"train_clips", data.train().size()},
           {"geometry", data.has_geometry()},
+          {"geo_standardization", standardization_json(geo_standardization)},
           {"gfm_hash", gfm_hash},
           {"trained", o.train}};
 }
@@ -190,6 +202,30 @@ inline LamStep lam_train_step(const LatentActionModel<float>& model, strata::opt
   return s;
 }
 
+// The per-channel statistics a run standardized M* with (training split,
+// lam_data.hpp): h_geo of that checkpoint predicts (M* − mean) / std, and
+// s.inverse_transform(M̂) is in the tokenizer's units. Unfitted when the run
+// had no tokens. checkpoint: a training checkpoint of a run folder.
+inline Standardizer<float> lam_geo_standardization(const std::string& checkpoint) {
+  strata::io::CheckpointFile f(checkpoint);
+  const std::string where = "lam_geo_standardization: '" + checkpoint + "': ";
+  const nlohmann::json& meta = f.meta();
+  if (!meta.contains("config") || !meta.at("config").is_object() ||
+      !meta.at("config").contains("geo_standardization"))
+    throw std::runtime_error(where + "no M* standardization in its metadata (not a latent-action checkpoint, or "
+                                     "one written before targets were standardized)");
+  const nlohmann::json& j = meta.at("config").at("geo_standardization");
+  if (j.is_null()) return {};
+  try {
+    const std::vector<float> mean = j.at("mean").get<std::vector<float>>(), sd = j.at("std").get<std::vector<float>>();
+    return Standardizer<float>::from_tensors(strata::from_vector<float>(mean, {static_cast<int64_t>(mean.size())}),
+                                             strata::from_vector<float>(sd, {static_cast<int64_t>(sd.size())}),
+                                             where + "geo_standardization");
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(where + "bad geo_standardization: " + e.what());
+  }
+}
+
 // Loads the trainable parameters of a LAM checkpoint (a training checkpoint
 // of a run folder) onto `gfm`, which must be the GFM the run was trained on.
 inline std::shared_ptr<LatentActionModel<float>> load_lam_checkpoint(const std::string& path,
@@ -248,7 +284,14 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
     throw std::runtime_error("dataset '" + o.data + "' has " + std::to_string(data.train().size()) +
                              " training clips, fewer than one batch of " + std::to_string(o.batch));
   const bool geometry_on = o.objective == LamObjective::full && data.has_geometry();
-  const nlohmann::json identity = run_identity(o, cfg, gfm_hash, data);
+  // M* standardized per channel with training-split statistics (lam_data.hpp), in every batch.
+  const Standardizer<float> geo_std = data.has_geometry() ? data.token_standardizer() : Standardizer<float>{};
+  auto make_batch = [&data, &geo_std](const std::vector<LamClip>& clips, const std::vector<int64_t>& idx) {
+    LamBatch<float> b = data.batch(clips, idx);
+    standardize_tokens(b, geo_std);
+    return b;
+  };
+  const nlohmann::json identity = run_identity(o, cfg, gfm_hash, data, geo_std);
   if (fs::exists(o.out) && !fs::is_directory(o.out))
     throw std::runtime_error("--out '" + o.out + "' exists and is not a folder");
 
@@ -288,7 +331,7 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
     std::cerr << kWho << ": resumed from '" << *path << "' at step " << step << "\n";
   }
   strata::train::Prefetcher<LamBatch<float>> loader(
-      sampler, [&data](const std::vector<int64_t>& idx) { return data.batch(data.train(), idx); }, o.prefetch);
+      sampler, [&](const std::vector<int64_t>& idx) { return make_batch(data.train(), idx); }, o.prefetch);
 
   const LamDataSummary& s = data.summary();
   std::cerr << kWho << ": " << s.human_episodes << " human + " << s.video_episodes << " video episodes ("
@@ -310,7 +353,7 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
   const std::vector<int64_t> eval_idx = eval_indices(static_cast<int64_t>(data.held_out().size()), o.eval_clips,
                                                      o.split_seed);
   std::optional<LamBatch<float>> eval_batch;
-  if (!eval_idx.empty()) eval_batch = data.batch(data.held_out(), eval_idx);
+  if (!eval_idx.empty()) eval_batch = make_batch(data.held_out(), eval_idx);
   auto run_eval = [&](int64_t at) {
     if (!eval_batch) return LamEval{};
     LamEval e = evaluate_lam(model, *eval_batch);

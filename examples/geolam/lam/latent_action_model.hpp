@@ -183,7 +183,8 @@ class LatentActionModel : public strata::nn::Module<T> {
     return r;
   }
 
-  // L_geo = MSE(M̂, sg(M*)) over the valid regions only: each valid region
+  // L_geo = MSE(M̂, sg(M*)) over the valid regions only (the trainer passes M*
+  // standardized per channel, lam_data.hpp): each valid region
   // counts its `channels` squared errors, invalid regions count nothing
   // (whatever their M* holds); 0 when no region of the batch is valid.
   // m_hat: [B, R, ch], tokens: [B, R, ch], valid: [B, R] of 0/1 -> []
