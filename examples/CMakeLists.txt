@@ -1,11 +1,17 @@
 # Strata examples.
 
-# strata_add_example(<name> SOURCES <file>...): an executable in this build
-# directory (build/<preset>/examples/<name>) linked to strata::strata.
+# strata_add_example(<name> [UNITY] SOURCES <file>...): an executable in this
+# build directory (build/<preset>/examples/<name>) linked to strata::strata.
+# UNITY compiles all its sources as one translation unit: the subcommand
+# files of one program instantiate mostly the same templates, and compiling
+# them once instead of per file is most of their build time.
 function(strata_add_example name)
-  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "SOURCES;LIBRARIES")
+  cmake_parse_arguments(PARSE_ARGV 1 arg "UNITY" "" "SOURCES;LIBRARIES")
   add_executable(${name} ${arg_SOURCES})
   strata_target_options(${name})
+  if(arg_UNITY)
+    set_target_properties(${name} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
+  endif()
   if(arg_LIBRARIES)
     target_link_libraries(${name} PRIVATE ${arg_LIBRARIES})
   endif()

@@ -5,7 +5,7 @@ if(TARGET CLI11::CLI11)
   strata_add_example(geolam_pretrain_gfm SOURCES pretrain_gfm.cpp LIBRARIES geolam::common CLI11::CLI11)
   file(GLOB _geolam_lam_commands CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cpp")
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/main.cpp" AND TARGET strata::nlopt)
-    strata_add_example(geolam_lam SOURCES main.cpp ${_geolam_lam_commands}
+    strata_add_example(geolam_lam UNITY SOURCES main.cpp ${_geolam_lam_commands}
                        LIBRARIES geolam::common strata::nlopt CLI11::CLI11)
   endif()
 endif()

@@ -281,7 +281,7 @@ class Ablation {
   double train_seconds_ = 0, untrained_seconds_ = 0, probe_seconds_ = 0;
 };
 
-const geolam::cli::RegisterCommand reg{30, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_ablate{30, [](CLI::App& app) {
   auto args = std::make_shared<AblateArgs>();
   geolam::LamTrainOptions& o = args->train;
   o.preset = "small";

@@ -72,7 +72,7 @@ void run_probe(const ProbeArgs& a) {
   }
 }
 
-const geolam::cli::RegisterCommand reg{20, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_probe{20, [](CLI::App& app) {
   auto args = std::make_shared<ProbeArgs>();
   CLI::App* sub = app.add_subcommand(
       "probe", "Probe an exported latent-action encoder on held-out clips (a small LARYBench: regression, linear and "

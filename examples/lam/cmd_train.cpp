@@ -45,7 +45,7 @@ void run_train(const TrainArgs& a) {
   if (r.stopped) throw CLI::RuntimeError(128 + r.signal);
 }
 
-const geolam::cli::RegisterCommand reg{10, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_train{10, [](CLI::App& app) {
   auto args = std::make_shared<TrainArgs>();
   geolam::LamTrainOptions& o = args->o;
   CLI::App* sub = app.add_subcommand(

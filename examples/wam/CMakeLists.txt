@@ -3,5 +3,5 @@
 #               (one cmd_*.cpp per subcommand, registered through geolam/cli/commands.hpp)
 if(TARGET CLI11::CLI11)
   file(GLOB _geolam_wam_commands CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cpp")
-  strata_add_example(geolam_wam SOURCES main.cpp ${_geolam_wam_commands} LIBRARIES geolam::common CLI11::CLI11)
+  strata_add_example(geolam_wam UNITY SOURCES main.cpp ${_geolam_wam_commands} LIBRARIES geolam::common CLI11::CLI11)
 endif()

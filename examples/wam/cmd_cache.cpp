@@ -83,7 +83,7 @@ void run_cache(const CacheArgs& a) {
               << "this cache (only the video prior can)\n";
 }
 
-const geolam::cli::RegisterCommand reg{20, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_cache{20, [](CLI::App& app) {
   auto args = std::make_shared<CacheArgs>();
   using geolam::cli::at_least;
   CLI::App* sub = app.add_subcommand(

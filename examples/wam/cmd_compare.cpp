@@ -42,7 +42,7 @@ void run_compare_cmd(CompareArgs a) {
   if (r.stopped) throw CLI::RuntimeError(128 + r.signal);
 }
 
-const geolam::cli::RegisterCommand reg{80, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_compare{80, [](CLI::App& app) {
   auto args = std::make_shared<CompareArgs>();
   geolam::CompareOptions& o = args->o;
   using geolam::cli::at_least;

@@ -106,7 +106,7 @@ void run_encoder(const EncoderArgs& a) {
             << "'\n";
 }
 
-const geolam::cli::RegisterCommand reg{10, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_encoder{10, [](CLI::App& app) {
   auto args = std::make_shared<EncoderArgs>();
   using geolam::cli::at_least;
   using geolam::cli::positive_real;

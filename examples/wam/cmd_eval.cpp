@@ -139,7 +139,7 @@ void run_eval(const EvalArgs& a) {
   }
 }
 
-const geolam::cli::RegisterCommand reg{50, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_eval{50, [](CLI::App& app) {
   auto args = std::make_shared<EvalArgs>();
   using geolam::cli::at_least;
   using geolam::cli::unsigned_integer;

@@ -41,7 +41,7 @@ void run_latency(const LatencyArgs& a) {
             << r.max_chunk_difference << "\n";
 }
 
-const geolam::cli::RegisterCommand reg{60, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_latency{60, [](CLI::App& app) {
   auto args = std::make_shared<LatencyArgs>();
   using geolam::cli::at_least;
   CLI::App* sub = app.add_subcommand(

@@ -54,7 +54,7 @@ void run_prior(PriorArgs a) {
             << " (first steps) -> " << r.loss_tail << " (last steps); saved '" << r.path << "'\n";
 }
 
-const geolam::cli::RegisterCommand reg{30, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_prior{30, [](CLI::App& app) {
   auto args = std::make_shared<PriorArgs>();
   geolam::VideoPriorOptions& o = args->o;
   using geolam::cli::at_least;

@@ -34,7 +34,7 @@ void run_train(TrainArgs a) {
   if (r.stopped) throw CLI::RuntimeError(128 + r.signal);
 }
 
-const geolam::cli::RegisterCommand reg{40, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_train{40, [](CLI::App& app) {
   auto args = std::make_shared<TrainArgs>();
   geolam::WamTrainOptions& o = args->o;
   using geolam::cli::at_least;

@@ -93,7 +93,7 @@ void run_visualize(const VisualizeArgs& a) {
   std::cout << "; wrote '" << est << "'\n";
 }
 
-const geolam::cli::RegisterCommand reg{70, [](CLI::App& app) {
+const geolam::cli::RegisterCommand register_visualize{70, [](CLI::App& app) {
   auto args = std::make_shared<VisualizeArgs>();
   using geolam::cli::at_least;
   using geolam::cli::unsigned_integer;
