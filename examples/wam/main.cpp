@@ -15,9 +15,6 @@
 //   geolam_wam <subcommand> --help
 #include <CLI/CLI.hpp>
 
-#include <exception>
-#include <iostream>
-
 #include "geolam/cli/commands.hpp"
 
 int main(int argc, char** argv) {
@@ -25,21 +22,9 @@ int main(int argc, char** argv) {
                "action chunks (coupled transition-control flow matching) over frozen E_v and E_la features; train "
                "it, evaluate it closed loop in the robot simulator, compare it with a Fast-WAM-style baseline.",
                "geolam_wam"};
-  app.require_subcommand(1);
   app.footer(
       "Pipeline: encoder -> cache (with the LAM encoders of `geolam_lam train`) -> prior -> train -> eval, or "
       "compare for all rows at once.\nOn a shared, busy machine set OMP_WAIT_POLICY=passive: spinning OpenMP "
       "threads of competing processes slow every step many times over.");
-  geolam::cli::add_registered_commands(app);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::RuntimeError& e) {  // a subcommand's own exit status (it printed why); before ParseError, its base
-    return e.get_exit_code();
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  } catch (const std::exception& e) {  // a subcommand's callback failed
-    std::cerr << "geolam_wam: error: " << e.what() << "\n";
-    return 1;
-  }
-  return 0;
+  return geolam::cli::run_program(app, argc, argv);
 }

@@ -35,6 +35,7 @@
 #include <strata/train.hpp>
 
 #include "../common/content_hash.hpp"
+#include "../common/run_folder.hpp"
 #include "../gfm/gfm_io.hpp"
 #include "../world/config_json.hpp"
 #include "lam_config.hpp"
@@ -126,36 +127,6 @@ inline nlohmann::json run_identity(const LamTrainOptions& o, const LamConfig& cf
           {"trained", o.train}};
 }
 
-// The checkpoint to resume from, or none. A fresh run ("none") refuses a run
-// folder that holds checkpoints; "auto" takes the newest and fails (rather
-// than falling back to an older one) when it does not open.
-inline std::optional<std::string> resume_path(const LamTrainOptions& o, const strata::io::CheckpointManager& m) {
-  const std::vector<int64_t> steps = m.steps();
-  if (o.resume.empty() || o.resume == "none") {
-    if (!steps.empty())
-      throw std::runtime_error("run folder '" + o.out + "' already holds checkpoints (newest: '" +
-                               m.path_for(steps.back()) +
-                               "'); pass --resume auto to continue that run, or choose another --out");
-    return std::nullopt;
-  }
-  std::string path;
-  if (o.resume == "auto") {
-    if (steps.empty()) return std::nullopt;
-    path = m.path_for(steps.back());
-  } else {
-    path = o.resume;
-    if (!std::filesystem::is_regular_file(path))
-      throw std::runtime_error("resume: no checkpoint file at '" + path + "'");
-  }
-  try {
-    strata::io::CheckpointFile f(path);
-  } catch (const std::exception& e) {
-    throw std::runtime_error("resume: checkpoint '" + path + "' cannot be read (" + e.what() +
-                             "); move it away to resume from an older one (--resume <path>)");
-  }
-  return path;
-}
-
 inline std::vector<int64_t> eval_indices(int64_t n, int64_t count, uint64_t seed) {
   if (n == 0 || count == 0) return {};
   std::vector<int64_t> p = strata::train::Sampler(n, {.batch_size = 1, .shuffle = true, .seed = seed}).permutation(0);
@@ -163,16 +134,6 @@ inline std::vector<int64_t> eval_indices(int64_t n, int64_t count, uint64_t seed
   return p;
 }
 
-struct Curve {
-  std::vector<double> loss;
-  double mean(bool head, std::size_t n) const {
-    n = std::min(n, loss.size());
-    if (n == 0) return std::numeric_limits<double>::quiet_NaN();
-    double s = 0;
-    for (std::size_t i = 0; i < n; ++i) s += loss[head ? i : loss.size() - n + i];
-    return s / static_cast<double>(n);
-  }
-};
 
 inline strata::train::MetricRow eval_row(const LamEval& e) {
   return {{"pixel_own", e.pixel_own}, {"pixel_shuffled", e.pixel_shuffled}, {"pixel_copy", e.pixel_copy},
@@ -316,18 +277,8 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
   state.scheduler = &scheduler;
   state.config = identity;
   int64_t step = 0;
-  if (std::optional<std::string> path = resume_path(o, manager)) {
-    try {
-      strata::train::restore(strata::io::CheckpointFile(*path), state);
-    } catch (const std::exception& e) {
-      throw std::runtime_error("resume: '" + *path + "': " + e.what());
-    }
-    if (state.config != identity)
-      throw std::runtime_error("resume: '" + *path + "' was written by a run with other settings " +
-                               state.config.dump() + "; this run is " + identity.dump());
-    if (!state.loader) throw std::runtime_error("resume: '" + *path + "' has no data-loader state");
-    step = state.step;
-    sampler.set_state(*state.loader);
+  if (std::optional<std::string> path = run_folder::resume_path(o.resume, o.out, manager)) {
+    step = run_folder::restore(*path, state, identity, sampler);
     std::cerr << kWho << ": resumed from '" << *path << "' at step " << step << "\n";
   }
   strata::train::Prefetcher<LamBatch<float>> loader(
@@ -376,7 +327,7 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
   strata::train::StopSignal stop;
   std::optional<strata::train::Progress> bar;
   if (o.progress && step < last) bar.emplace(last, strata::train::ProgressOptions{.desc = "lam", .every = o.log_every, .initial = step});
-  Curve curve, pixel_curve;
+  std::vector<double> curve, pixel_curve;  // training loss and its L_pixel term, per step
   const int64_t first = step;
   int64_t saved_at = -1;
   const auto t0 = std::chrono::steady_clock::now();
@@ -401,8 +352,8 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
     scheduler.step();
     const LamLosses<float>& l = st.losses;
     const double loss = st.loss, norm = st.grad_norm;
-    curve.loss.push_back(loss);
-    if (std::isfinite(l.pixel)) pixel_curve.loss.push_back(l.pixel);
+    curve.push_back(loss);
+    if (std::isfinite(l.pixel)) pixel_curve.push_back(l.pixel);
     result.last_pixel = l.pixel;
     result.last_geo = l.geo;
     result.last_feature = l.feature;
@@ -426,10 +377,10 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
   if (bar) bar->finish();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   result.steps = step;
-  result.loss_head = curve.mean(true, 10);
-  result.loss_tail = curve.mean(false, 10);
-  result.pixel_head = pixel_curve.mean(true, 10);
-  result.pixel_tail = pixel_curve.mean(false, 10);
+  result.loss_head = run_folder::curve_mean(curve, true, 10);
+  result.loss_tail = run_folder::curve_mean(curve, false, 10);
+  result.pixel_head = run_folder::curve_mean(pixel_curve, true, 10);
+  result.pixel_tail = run_folder::curve_mean(pixel_curve, false, 10);
   result.eval_end = step > first ? run_eval(step) : result.eval_start;
   if (saved_at != step) save(step);
 

@@ -42,6 +42,7 @@
 #include <strata/train.hpp>
 
 #include "geolam/common/content_hash.hpp"
+#include "geolam/common/run_folder.hpp"
 #include "geolam/common/scheduled_adamw.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/video_prior.hpp"
@@ -229,41 +230,6 @@ inline nlohmann::json run_identity(const WamTrainOptions& o, const WamConfig& cf
           {"train_clips", data.train().size()}};
 }
 
-// The checkpoint to resume from, or none: a fresh run ("none") refuses a run
-// folder that holds checkpoints; "auto" takes the newest and fails (rather
-// than falling back to an older one) when it does not open.
-inline std::optional<std::string> resume_path(const WamTrainOptions& o, const strata::io::CheckpointManager& m) {
-  const std::vector<int64_t> steps = m.steps();
-  if ((o.resume.empty() || o.resume == "none") && !steps.empty())
-    throw std::runtime_error("run folder '" + o.out + "' already holds checkpoints (newest: '" +
-                             m.path_for(steps.back()) +
-                             "'); pass --resume auto to continue that run, or choose another --out");
-  // "auto" is the newest file, whether or not it opens (CheckpointManager::latest
-  // would fall back to an older one silently); a path must exist.
-  std::optional<std::string> path;
-  if (o.resume == "auto") {
-    if (!steps.empty()) path = m.path_for(steps.back());
-  } else {
-    path = m.resolve_resume(o.resume);
-  }
-  if (path) {
-    try {
-      strata::io::CheckpointFile f(*path);
-    } catch (const std::exception& e) {
-      throw std::runtime_error("resume: checkpoint '" + *path + "' cannot be read (" + e.what() +
-                               "); move it away to resume from an older one (--resume <path>)");
-    }
-  }
-  return path;
-}
-
-inline double mean_of(const std::vector<double>& v, bool head, std::size_t n) {
-  n = std::min(n, v.size());
-  if (n == 0) return std::numeric_limits<double>::quiet_NaN();
-  double s = 0;
-  for (std::size_t i = 0; i < n; ++i) s += v[head ? i : v.size() - n + i];
-  return s / static_cast<double>(n);
-}
 
 inline strata::train::MetricRow eval_row(const WamEval& e) {
   strata::train::MetricRow r{{"action_mse", e.action_mse},
@@ -350,18 +316,8 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
   state.ema = &ema;  // the EMA shadow is part of the run: the artifact is made from it
   state.config = identity;
   int64_t step = 0;
-  if (std::optional<std::string> path = resume_path(o, manager)) {
-    try {
-      strata::train::restore(strata::io::CheckpointFile(*path), state);
-    } catch (const std::exception& e) {
-      throw std::runtime_error("resume: '" + *path + "': " + e.what());
-    }
-    if (state.config != identity)
-      throw std::runtime_error("resume: '" + *path + "' was written by a run with other settings " +
-                               state.config.dump() + "; this run is " + identity.dump());
-    if (!state.loader) throw std::runtime_error("resume: '" + *path + "' has no data-loader state");
-    step = state.step;
-    sampler.set_state(*state.loader);
+  if (std::optional<std::string> path = run_folder::resume_path(o.resume, o.out, manager)) {
+    step = run_folder::restore(*path, state, identity, sampler);
     std::cerr << kWho << ": resumed from '" << *path << "' at step " << step << "\n";
   }
 
@@ -458,8 +414,8 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
   if (bar) bar->finish();
   result.seconds = elapsed();
   result.steps = step;
-  result.loss_head = mean_of(curve, true, 10);
-  result.loss_tail = mean_of(curve, false, 10);
+  result.loss_head = run_folder::curve_mean(curve, true, 10);
+  result.loss_tail = run_folder::curve_mean(curve, false, 10);
   result.eval_end = step > first ? run_eval(step) : result.eval_start;
   if (saved_at != step) save(step);
 
