@@ -28,18 +28,12 @@ struct PriorArgs {
   geolam::cli::RunFlags run;
 };
 
-// The preset's step count: tiny keeps VideoPriorOptions' default, small runs
-// five times as long (its Video DiT is about ten times larger).
-int64_t preset_steps(const std::string& preset) {
-  return preset == "small" ? 1000 : geolam::VideoPriorOptions{}.steps;
-}
-
 void run_prior(PriorArgs a) {
   using geolam::cli::kWamProgram;
   geolam::cli::require_parent_folder(a.out, "--out");
   a.run.apply();
   const geolam::WamConfig cfg = geolam::cli::wam_config_from(a.preset, a.config);
-  a.o.steps = a.steps.value_or(preset_steps(a.preset));
+  a.o.steps = a.steps.value_or(geolam::video_prior_preset_steps(a.preset));
   const geolam::FeatureCache cache = geolam::FeatureCache::load(a.cache);
   std::cerr << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
             << cfg.video_depth << "), " << a.o.steps << " steps of " << a.o.batch << " clips, "

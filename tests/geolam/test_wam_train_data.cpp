@@ -591,3 +591,9 @@ TEST(VideoPrior, FileRoundTripAndStrictChecks) {
 }
 
 }  // namespace
+
+TEST(VideoPrior, PresetStepCounts) {
+  EXPECT_EQ(geolam::video_prior_preset_steps("tiny"), geolam::VideoPriorOptions{}.steps);
+  EXPECT_EQ(geolam::video_prior_preset_steps("small"), 1000);
+  EXPECT_THROW(geolam::video_prior_preset_steps("large"), std::invalid_argument);
+}

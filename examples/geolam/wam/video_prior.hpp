@@ -114,6 +114,16 @@ inline void from_json(const nlohmann::json& j, VideoPriorOptions& o) {
   o.validate();
 }
 
+// The prior's step count for a WamConfig preset (wam_preset): tiny keeps the
+// default (200 steps), small runs five times as long (its Video DiT is about
+// ten times larger). Both are estimates sized to the run lengths of the
+// presets, not tuned.
+inline int64_t video_prior_preset_steps(const std::string& preset) {
+  if (preset == "tiny") return VideoPriorOptions{}.steps;
+  if (preset == "small") return 1000;
+  throw std::invalid_argument("video_prior_preset_steps: unknown preset '" + preset + "'; expected tiny or small");
+}
+
 struct VideoPriorResult {
   std::string path;
   int64_t steps;
