@@ -2,9 +2,9 @@
 // synthetic parts (FeatureCache::from_parts): the episode split, the
 // standardization (known statistics, padded steps left out, the checkpoint
 // round trip), batches (a pure function of (clips, seed, step), the
-// flow-matching identities, the no-latent baseline), the cache/config checks,
-// and the video prior (L_vid falls, the task embedder stays, the file round
-// trip and its checks).
+// flow-matching identities, the clean targets, the no-latent baseline), the
+// cache/config checks, and the video prior (L_vid falls, the task embedder
+// stays, the file round trip and its checks).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -317,7 +317,8 @@ TEST(WamBatch, IsAPureFunctionOfClipsSeedAndStep) {
            bitwise_equal(p.inputs.x_act, q.inputs.x_act) && bitwise_equal(p.inputs.tau, q.inputs.tau) &&
            bitwise_equal(p.inputs.q, q.inputs.q) && bitwise_equal(p.targets.u_vid, q.targets.u_vid) &&
            bitwise_equal(p.targets.u_lat, q.targets.u_lat) && bitwise_equal(p.targets.u_act, q.targets.u_act) &&
-           bitwise_equal(p.targets.action_mask, q.targets.action_mask) && bitwise_equal(p.v_plus, q.v_plus);
+           bitwise_equal(p.targets.action_mask, q.targets.action_mask) && bitwise_equal(p.v_plus, q.v_plus) &&
+           bitwise_equal(p.targets.x_act, q.targets.x_act) && bitwise_equal(p.targets.x_lat, q.targets.x_lat);
   };
   EXPECT_TRUE(same(x, y));
   EXPECT_TRUE(same(x, a.batch(a.train(), idx, 7, 3)));  // and a second call of the same source
@@ -329,6 +330,8 @@ TEST(WamBatch, IsAPureFunctionOfClipsSeedAndStep) {
   EXPECT_GT(max_abs_diff(x.targets.u_act, z.targets.u_act), 1e-3f);
   EXPECT_TRUE(bitwise_equal(x.v_plus, z.v_plus));
   EXPECT_TRUE(bitwise_equal(x.inputs.v0, z.inputs.v0));
+  EXPECT_TRUE(bitwise_equal(x.targets.x_act, z.targets.x_act));
+  EXPECT_TRUE(bitwise_equal(x.targets.x_lat, w.targets.x_lat));
   EXPECT_THROW(a.batch(a.train(), {static_cast<int64_t>(a.train().size())}, 7, 3), std::out_of_range);
   EXPECT_THROW(a.batch(a.train(), {}, 7, 3), std::invalid_argument);
 }
@@ -399,6 +402,51 @@ TEST(WamBatch, InputsAndTargetsFollowTheFlowMatchingPaths) {
   EXPECT_NEAR(v, 1.0, 0.3);
 }
 
+TEST(WamBatch, CarriesTheCleanStandardizedTargetsItWasNoisedFrom) {
+  const FeatureCache cache = tiny_cache(5, 0, 7, 13);
+  const geolam::WamClipSource src(cache, tiny_config(), tiny_options());
+  const geolam::WamStandardization& st = src.standardization();
+  const geolam::WamClipSpec spec = tiny_spec();
+  const std::vector<int64_t> idx{3, 0, 12, 6, 1, 9};  // late anchors too: padded rows are part of x^act
+  const geolam::WamBatch b = src.batch(src.train(), idx, 5, 17);
+  const auto B = static_cast<int64_t>(idx.size());
+  const int64_t H = spec.horizon;
+  ASSERT_EQ(b.targets.x_act.shape(), strata::Shape({B, H, 4}));
+  ASSERT_EQ(b.targets.x_lat.shape(), strata::Shape({B, kL, kD}));
+  float noised = 0;
+  for (int64_t n = 0; n < B; ++n) {
+    const geolam::WamClipIndex& c = src.train()[static_cast<std::size_t>(idx[static_cast<std::size_t>(n)])];
+    const CachedEpisode& e = cache.episodes()[static_cast<std::size_t>(c.episode)];
+    const float tau = b.inputs.tau.data()[n];
+    // x^act: the clip's chunk of cached actions (hold padding included), x^lat: the cache's Z* row t,
+    // each standardized here with the source's statistics.
+    const Tensor<float> want_act = st.action.transform(geolam::wam_chunk(e.actions, c.t, spec).actions);  // [H, 4]
+    const Tensor<float> want_lat =
+        st.latent.transform(e.latents.at("geolam").slice(0, c.t, c.t + 1)).reshape({kL, kD});  // [L, D]
+    const Tensor<float> x_act = b.targets.x_act.slice(0, n, n + 1).reshape({H, 4});
+    const Tensor<float> x_lat = b.targets.x_lat.slice(0, n, n + 1).reshape({kL, kD});
+    EXPECT_LT(max_abs_diff(x_act, want_act), 1e-6f) << "clip " << n;
+    EXPECT_LT(max_abs_diff(x_lat, want_lat), 1e-6f) << "clip " << n;
+    // Eq. (action_fm) with them: x_τ = (1 − τ)·x + τ·ε, ε = u + x the drawn noise.
+    const Tensor<float> eps_act = b.targets.u_act.slice(0, n, n + 1).reshape({H, 4}) + x_act;
+    const Tensor<float> eps_lat = b.targets.u_lat.slice(0, n, n + 1).reshape({kL, kD}) + x_lat;
+    const Tensor<float> xt_act = b.inputs.x_act.slice(0, n, n + 1).reshape({H, 4});
+    const Tensor<float> xt_lat = b.inputs.x_lat.slice(0, n, n + 1).reshape({kL, kD});
+    EXPECT_LT(max_abs_diff(xt_act, (1.0f - tau) * x_act + tau * eps_act), 1e-5f) << "clip " << n;
+    EXPECT_LT(max_abs_diff(xt_lat, (1.0f - tau) * x_lat + tau * eps_lat), 1e-5f) << "clip " << n;
+    noised = std::max({noised, max_abs_diff(xt_act, x_act), max_abs_diff(xt_lat, x_lat)});
+  }
+  // Positive control: the noised inputs are not the clean targets.
+  EXPECT_GT(noised, 1e-2f);
+  // Another clip's Z* is not this clip's target (the comparison above can fail).
+  const geolam::WamClipIndex& c0 = src.train()[static_cast<std::size_t>(idx[0])];
+  const geolam::WamClipIndex& c1 = src.train()[static_cast<std::size_t>(idx[1])];
+  const Tensor<float> other = st.latent.transform(
+      cache.episodes()[static_cast<std::size_t>(c1.episode)].latents.at("geolam").slice(0, c1.t, c1.t + 1));
+  ASSERT_FALSE(c0.episode == c1.episode && c0.t == c1.t);
+  EXPECT_GT(max_abs_diff(b.targets.x_lat.slice(0, 0, 1).reshape({kL, kD}), other.reshape({kL, kD})), 1e-3f);
+}
+
 TEST(WamBatch, TheBaselineHasNoLatentPartsAndSharesTheOtherDraws) {
   const FeatureCache cache = tiny_cache(5, 0, 7);
   const geolam::WamClipSource ours(cache, tiny_config(true), tiny_options("geolam"));
@@ -411,11 +459,14 @@ TEST(WamBatch, TheBaselineHasNoLatentPartsAndSharesTheOtherDraws) {
   const geolam::WamBatch b = base.batch(base.train(), idx, 4, 9), o = ours.batch(ours.train(), idx, 4, 9);
   EXPECT_FALSE(b.inputs.x_lat.defined());
   EXPECT_FALSE(b.targets.u_lat.defined());
+  EXPECT_FALSE(b.targets.x_lat.defined());
   EXPECT_TRUE(o.inputs.x_lat.defined());
+  EXPECT_TRUE(o.targets.x_lat.defined());
   // Paired rows: the same clips, times and action/video noise with or without latent tokens.
   EXPECT_TRUE(bitwise_equal(b.inputs.s, o.inputs.s));
   EXPECT_TRUE(bitwise_equal(b.inputs.tau, o.inputs.tau));
   EXPECT_TRUE(bitwise_equal(b.inputs.x_act, o.inputs.x_act));
+  EXPECT_TRUE(bitwise_equal(b.targets.x_act, o.targets.x_act));
   EXPECT_TRUE(bitwise_equal(b.targets.u_vid, o.targets.u_vid));
   // The batch drives the model and its loss.
   strata::Generator gen(1);

@@ -90,7 +90,8 @@ struct WamStandardization {
 WamStandardization fit_wam_standardization(const FeatureCache& cache, const WamSplit& split, const WamClipSpec& spec,
                                            const std::string& lam);
 
-// One batch: the model's inputs at the drawn (s, τ) and the targets of L_wam.
+// One batch: the model's inputs at the drawn (s, τ), the targets of L_wam and
+// the clean standardized x^act, x^lat (targets.x_act, targets.x_lat) they came from.
 struct WamBatch {
   WamInputs<float> inputs;
   WamTargets<float> targets;
@@ -468,9 +469,11 @@ inline WamBatch WamClipSource::batch(const std::vector<WamClipIndex>& clips, con
   // Eq. (action_fm): x_τ^m = (1 − τ)·x^m + τ·ε_m, u_m = ε_m − x^m, one τ for both m.
   out.inputs.x_act = flow_interpolate(x_act, eps_act, tau);
   out.targets.u_act = flow_target(x_act, eps_act);
+  out.targets.x_act = x_act;
   if (latent) {
     out.inputs.x_lat = flow_interpolate(x_lat, eps_lat, tau);
     out.targets.u_lat = flow_target(x_lat, eps_lat);
+    out.targets.x_lat = x_lat;
   }
   out.inputs.tau = tau;
   out.inputs.task = video.task;

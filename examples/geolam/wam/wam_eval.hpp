@@ -141,8 +141,8 @@ inline WamEval evaluate_wam(const WorldActionModel<float>& model, const WamClipS
     samples += static_cast<double>(B);
     act_steps += steps_here;
 
-    // The clean standardized chunk: x_τ − τ·u = (1 − τ)x + τε − τ(ε − x) = x.
-    const Tensor<float> x_act = in.x_act - per_sample(in.tau, in.x_act) * b.targets.u_act;
+    // The clean standardized chunk [B, H, 4] the sampler should reach.
+    const Tensor<float>& x_act = b.targets.x_act;
     const Tensor<float> eps_lat =
         cfg.latent ? strata::randn<float>(strata::Shape{B, cfg.latent_tokens, cfg.latent_dim}, noise) : Tensor<float>{};
     const Tensor<float> eps_act = strata::randn<float>(strata::Shape{B, cfg.horizon, cfg.action_dim}, noise);

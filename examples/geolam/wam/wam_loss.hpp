@@ -27,6 +27,11 @@ struct WamTargets {
   strata::Tensor<T> u_lat;        // [B, L, 32]      ε_lat − x^lat (undefined for the baseline)
   strata::Tensor<T> u_act;        // [B, H, 4]       ε_act − x^act
   strata::Tensor<T> action_mask;  // [B, H]          1 = recorded step, 0 = padding
+  // The clean standardized data the velocities were made from, what sampling
+  // (τ = 1 -> 0) should reach. wam_loss does not read them; evaluation does,
+  // so it need not recover x = x_τ − τ·u (exact only up to rounding).
+  strata::Tensor<T> x_lat;        // [B, L, 32]      x^lat = standardized Z* (undefined for the baseline)
+  strata::Tensor<T> x_act;        // [B, H, 4]       x^act = standardized action chunk, padded rows included
 };
 
 template <class T>
