@@ -66,11 +66,15 @@ std::string fixed(double v, int digits) {
 
 std::string markdown(const std::vector<Row>& rows) {
   std::ostringstream s;
-  s << "| policy | domain | success | rate | Wilson 95 % | mean time (s) |\n|---|---|---|---|---|---|\n";
+  // Grasps and closest approach grade the policies a 0 % success rate cannot
+  // tell apart (the grasp tolerance is 1.2 cm).
+  s << "| policy | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
+       "|---|---|---|---|---|---|---|---|\n";
   for (const Row& r : rows)
     s << "| " << r.policy << " | " << r.domain << " | " << r.result.successes << "/" << r.result.trials.size() << " | "
       << fixed(100 * r.result.success_rate, 0) << " % | [" << fixed(100 * r.result.ci95.lo, 0) << ", "
-      << fixed(100 * r.result.ci95.hi, 0) << "] % | " << fixed(r.result.mean_time, 2) << " |\n";
+      << fixed(100 * r.result.ci95.hi, 0) << "] % | " << fixed(r.result.mean_time, 2) << " | " << r.result.grasps
+      << "/" << r.result.trials.size() << " | " << fixed(100 * r.result.mean_closest_approach, 1) << " |\n";
   return s.str();
 }
 
@@ -133,7 +137,13 @@ void run_eval(const EvalArgs& a) {
                            {"success_rate", r.result.success_rate},
                            {"wilson95", {r.result.ci95.lo, r.result.ci95.hi}},
                            {"mean_time", std::isfinite(r.result.mean_time) ? nlohmann::json(r.result.mean_time)
-                                                                           : nlohmann::json()}});
+                                                                           : nlohmann::json()},
+                           {"grasps", r.result.grasps},
+                           {"grasp_rate", r.result.grasp_rate},
+                           // metres, over all trials
+                           {"mean_closest_approach", std::isfinite(r.result.mean_closest_approach)
+                                                         ? nlohmann::json(r.result.mean_closest_approach)
+                                                         : nlohmann::json()}});
     geolam::write_text_atomic(a.out, j.dump(2) + "\n");
     std::cerr << kWamProgram << " eval: wrote '" << a.out << "'\n";
   }
@@ -145,7 +155,7 @@ const geolam::cli::RegisterCommand register_eval{50, [](CLI::App& app) {
   using geolam::cli::unsigned_integer;
   CLI::App* sub = app.add_subcommand(
       "eval", "Closed-loop evaluation of one WAM artifact on the fixed in-domain and out-of-distribution scenes: "
-              "success, Wilson 95 %, mean time over successes");
+              "success, Wilson 95 %, mean time over successes, grasps and the closest approach to the bowl");
   sub->footer(
       "Scenes: evaluation_scenes(domain, N), the same seeded scenes for every policy and every run; tasks alternate "
       "(bowl onto plate, bowl beside plate); OOD alternates a novel bowl and a novel table texture with "

@@ -229,11 +229,20 @@ TEST(RobotRollout, ExpertThroughTheChunkHarnessSucceedsInDomainAndOutOfDomain) {
     EXPECT_LT(r.mean_time, 12.0);
     EXPECT_LE(r.ci95.lo, r.success_rate);
     EXPECT_GE(r.ci95.hi, r.success_rate);
+    const double tolerance = geolam::RobotPhysics{}.grasp_tolerance;
+    double approach_sum = 0.0;
     for (const auto& t : r.trials) {
       if (t.success) {
         EXPECT_EQ(t.replans, (t.steps + 4) / 5);  // 5-step prefixes, stopped at success
       }
+      // The expert always gets the bowl in hand, so it went within the grasp tolerance.
+      EXPECT_TRUE(t.grasped) << geolam::to_string(d) << " seed " << t.scene.seed;
+      EXPECT_LE(t.closest_approach, tolerance) << geolam::to_string(d) << " seed " << t.scene.seed;
+      approach_sum += t.closest_approach;
     }
+    EXPECT_EQ(r.grasps, static_cast<int64_t>(scenes.size()));
+    EXPECT_DOUBLE_EQ(r.grasp_rate, 1.0);
+    EXPECT_NEAR(r.mean_closest_approach, approach_sum / static_cast<double>(scenes.size()), 1e-15);
   }
 }
 
@@ -243,12 +252,60 @@ TEST(RobotRollout, ZeroPolicyNeverSucceeds) {
     const auto r = geolam::evaluate(zero, geolam::evaluation_scenes(d, 20), 5, 60);
     EXPECT_EQ(r.successes, 0);
     EXPECT_TRUE(std::isnan(r.mean_time));
+    EXPECT_EQ(r.grasps, 0);
+    EXPECT_EQ(r.grasp_rate, 0.0);
+    double start_sum = 0.0;
     for (const auto& t : r.trials) {
       EXPECT_EQ(t.steps, 60);
       EXPECT_NEAR(t.time, 6.0, 1e-12);
       EXPECT_EQ(t.replans, 12);
+      // The gripper closes on the spot: no grasp, and the closest approach is where it started.
+      EXPECT_FALSE(t.grasped);
+      const RobotSim fresh(t.scene.config, t.scene.seed);
+      const double start = dist_xy(fresh.ee(), fresh.bowl_position());
+      EXPECT_GT(start, 2 * fresh.physics().grasp_tolerance);
+      EXPECT_DOUBLE_EQ(t.closest_approach, start);
+      start_sum += start;
     }
+    EXPECT_NEAR(r.mean_closest_approach, start_sum / 20.0, 1e-12);
   }
+}
+
+TEST(RobotRollout, ClosestApproachIsTheMinimumOverTheTrialNotTheEnd) {
+  const geolam::RobotScene scene{scene_config(Domain::InDomain, 0), 7};
+  const RobotSim fresh(scene.config, scene.seed);
+  const double start = dist_xy(fresh.ee(), fresh.bowl_position());
+  // Horizontally toward the bowl's axis for k steps of length L, then straight
+  // back; the gripper stays open, so nothing is grasped. The path lies between
+  // two points of the workspace box, so no clamp shortens it.
+  const double L = 0.5 * fresh.physics().max_step;
+  const int k = 7;  // not a multiple of the 5-step prefix: the turn falls inside a chunk
+  ASSERT_GT(start - k * L, 2 * fresh.physics().grasp_tolerance) << "the scene puts the bowl too close to test this";
+  Vec3 toward = fresh.bowl_position() - fresh.ee();
+  toward.z() = 0;
+  toward *= L / toward.norm();
+  std::vector<Action> actions(k, Action{toward, 1.0});
+  actions.insert(actions.end(), k, Action{-toward, 1.0});
+  geolam::OpenLoopPolicy there_and_back(actions);
+  const auto r = geolam::evaluate(there_and_back, {scene}, 5, 2 * k);
+  ASSERT_EQ(r.trials.size(), 1u);
+  const auto& t = r.trials.front();
+  EXPECT_EQ(t.steps, 2 * k);
+  EXPECT_FALSE(t.grasped);
+  EXPECT_NEAR(t.closest_approach, start - k * L, 1e-9);  // the turning point, ...
+  RobotSim replay(scene.config, scene.seed);
+  for (const Action& a : actions) replay.step(a);
+  const double final_distance = dist_xy(replay.ee(), replay.bowl_position());
+  EXPECT_NEAR(final_distance, start, 1e-9);
+  EXPECT_LT(t.closest_approach, final_distance - 0.5 * k * L);  // ... well short of where it ended
+  EXPECT_DOUBLE_EQ(r.mean_closest_approach, t.closest_approach);
+
+  // Straight away from the bowl: the closest it came is where it started (the
+  // start state counts, before any step).
+  geolam::OpenLoopPolicy away(std::vector<Action>(k, Action{-toward, 1.0}));
+  const auto a = geolam::evaluate(away, {scene}, 5, k).trials.front();
+  EXPECT_FALSE(a.grasped);
+  EXPECT_DOUBLE_EQ(a.closest_approach, start);
 }
 
 TEST(RobotRollout, BlindReplayOfAnotherScenesDemoMostlyFails) {

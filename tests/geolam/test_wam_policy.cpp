@@ -7,7 +7,9 @@
 // the comparison's chunk interface (H = 10, execute 5).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -316,8 +318,12 @@ geolam::CompareRecord record(const std::string& row, uint64_t seed, int64_t id_o
     r.action_mse = 0.25 + 0.01 * static_cast<double>(seed);
     r.mean_predictor_mse = 1.0;
   }
-  r.id = {20, id_ok, id_ok / 20.0, geolam::wilson_interval(id_ok, 20), id_ok > 0 ? 5.0 : NAN};
-  r.ood = {20, ood_ok, ood_ok / 20.0, geolam::wilson_interval(ood_ok, 20), ood_ok > 0 ? 6.0 : NAN};
+  // Graded signals: one grasp more than successes, closest approach (metres) growing with the seed.
+  const auto s = static_cast<double>(seed);
+  r.id = {20, id_ok, id_ok / 20.0, geolam::wilson_interval(id_ok, 20), id_ok > 0 ? 5.0 : NAN,
+          std::min<int64_t>(20, id_ok + 1), 0.010 + 0.002 * s};
+  r.ood = {20, ood_ok, ood_ok / 20.0, geolam::wilson_interval(ood_ok, 20), ood_ok > 0 ? 6.0 : NAN,
+           std::min<int64_t>(20, ood_ok + 1), 0.020 + 0.002 * s};
   return r;
 }
 
@@ -381,12 +387,29 @@ TEST(WamCompare, TheTableRendersEveryRowPooledOverSeeds) {
   EXPECT_DOUBLE_EQ(s[0].id.ci95.lo, w.lo);
   EXPECT_NEAR(s[0].action_mse, 0.255, 1e-12);
   EXPECT_TRUE(std::isnan(s[4].id.mean_time));  // the zero row never succeeds
+  EXPECT_EQ(s[0].id.grasps, 20 + 19);  // summed over seeds
+  EXPECT_EQ(s[0].ood.grasps, 19 + 18);
+  EXPECT_NEAR(s[0].id.mean_closest_approach, 0.011, 1e-12);
+  EXPECT_NEAR(s[0].ood.mean_closest_approach, 0.021, 1e-12);
+  EXPECT_EQ(s[4].id.grasps, 1);
   const std::string md = geolam::compare_markdown(s);
   for (const geolam::CompareRowSpec& r : geolam::compare_rows())
     EXPECT_NE(md.find("| " + r.name + " |"), std::string::npos) << r.name << "\n" << md;
   EXPECT_NE(md.find("(37/40)"), std::string::npos) << md;
   EXPECT_NE(md.find("(13/20)"), std::string::npos) << md;
   EXPECT_NE(md.find("0.2550 ± 0.0071"), std::string::npos) << md;
+  EXPECT_NE(md.find("Closest approach ID / OOD (cm)"), std::string::npos) << md;
+  EXPECT_NE(md.find("| 39 / 37 | 1.1 / 2.1 |"), std::string::npos) << md;
+  // The closest approach pools as the mean over all trials: units weighted by their trials.
+  geolam::CompareRecord fewer = record("expert", 1, 10, 20);
+  fewer.id.trials = 10;
+  fewer.id.mean_closest_approach = 0.040;
+  const std::vector<geolam::CompareSummary> weighted = geolam::summarize_compare({record("expert", 0, 20, 20), fewer});
+  ASSERT_EQ(weighted.size(), 1u);
+  EXPECT_EQ(weighted[0].id.trials, 30);
+  EXPECT_EQ(weighted[0].id.grasps, 20 + 11);
+  EXPECT_NEAR(weighted[0].id.mean_closest_approach, (20 * 0.010 + 10 * 0.040) / 30, 1e-12);
+  EXPECT_NEAR(weighted[0].ood.mean_closest_approach, 0.021, 1e-12);
   // Rows absent from the records are absent from the table.
   const std::vector<geolam::CompareSummary> two = geolam::summarize_compare({record("expert", 0, 20, 20)});
   ASSERT_EQ(two.size(), 1u);
@@ -399,6 +422,28 @@ TEST(WamCompare, ARecordRoundTripsThroughItsResultFile) {
   EXPECT_EQ(geolam::to_json(back), geolam::to_json(r));
   EXPECT_TRUE(std::isnan(back.ood.mean_time));  // NaN is stored as null and read back as NaN
   EXPECT_EQ(back.lam_hash, "ela-pixel");
+  EXPECT_EQ(back.id.grasps, 18);
+  EXPECT_EQ(back.ood.grasps, 1);
+  EXPECT_DOUBLE_EQ(back.id.mean_closest_approach, 0.012);
+  EXPECT_DOUBLE_EQ(back.ood.mean_closest_approach, 0.022);
+
+  // A result.json from before the graded signals still loads, with them unknown,
+  // and a row pooling it shows "—" for them rather than an undercount.
+  nlohmann::json old = geolam::to_json(r);
+  for (const char* d : {"id", "ood"}) {
+    old[d].erase("grasps");
+    old[d].erase("mean_closest_approach");
+  }
+  const geolam::CompareRecord legacy = geolam::compare_record_from_json(old);
+  EXPECT_EQ(legacy.id.successes, 17);
+  EXPECT_EQ(legacy.id.grasps, 0);
+  EXPECT_TRUE(std::isnan(legacy.id.mean_closest_approach));
+  const std::vector<geolam::CompareSummary> mixed =
+      geolam::summarize_compare({legacy, record("ours-pixel-lam", 2, 17, 0)});
+  ASSERT_EQ(mixed.size(), 1u);
+  EXPECT_TRUE(std::isnan(mixed[0].id.mean_closest_approach));
+  EXPECT_NE(geolam::compare_markdown(mixed).find("| — / — | — / — |"), std::string::npos)
+      << geolam::compare_markdown(mixed);
 }
 
 // The runner on the two reference rows (no training): a unit with a

@@ -60,6 +60,13 @@ struct DomainOutcome {
   double success_rate = 0.0;
   Interval ci95{0.0, 1.0};  // Wilson
   double mean_time = std::numeric_limits<double>::quiet_NaN();  // simulated seconds, successful trials only
+  // The graded signals of EvalResult (every learned row scores 0 % success,
+  // and a rate of 0 says nothing about how close it got): trials in which the
+  // bowl was grasped, and the mean over all trials of the closest horizontal
+  // approach of the end effector to the bowl's axis (metres; the grasp
+  // tolerance is 1.2 cm). NaN: a record written before these were kept.
+  int64_t grasps = 0;
+  double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
 };
 
 inline DomainOutcome domain_outcome(const EvalResult& r) {
@@ -69,6 +76,8 @@ inline DomainOutcome domain_outcome(const EvalResult& r) {
   d.success_rate = r.success_rate;
   d.ci95 = r.ci95;
   d.mean_time = r.mean_time;
+  d.grasps = r.grasps;
+  d.mean_closest_approach = r.mean_closest_approach;
   return d;
 }
 
@@ -95,8 +104,14 @@ inline double number(const nlohmann::json& j, const char* key) {
   return j.at(key).get<double>();
 }
 inline nlohmann::json to_json(const DomainOutcome& d) {
-  return {{"trials", d.trials},       {"successes", d.successes},  {"success_rate", d.success_rate},
-          {"ci95_lo", d.ci95.lo},     {"ci95_hi", d.ci95.hi},      {"mean_time", number(d.mean_time)}};
+  return {{"trials", d.trials},
+          {"successes", d.successes},
+          {"success_rate", d.success_rate},
+          {"ci95_lo", d.ci95.lo},
+          {"ci95_hi", d.ci95.hi},
+          {"mean_time", number(d.mean_time)},
+          {"grasps", d.grasps},
+          {"mean_closest_approach", number(d.mean_closest_approach)}};
 }
 inline DomainOutcome domain_from_json(const nlohmann::json& j) {
   DomainOutcome d;
@@ -105,6 +120,12 @@ inline DomainOutcome domain_from_json(const nlohmann::json& j) {
   d.success_rate = j.at("success_rate").get<double>();
   d.ci95 = {j.at("ci95_lo").get<double>(), j.at("ci95_hi").get<double>()};
   d.mean_time = number(j, "mean_time");
+  // A result.json written before the graded signals has neither key; it still
+  // loads (its folder is a finished unit and is not rerun), with grasps 0 and
+  // the closest approach NaN. The NaN marks both as unknown: the pooled table
+  // shows "—" for that domain rather than a grasp count of 0.
+  d.grasps = j.contains("grasps") ? j.at("grasps").get<int64_t>() : 0;
+  d.mean_closest_approach = number(j, "mean_closest_approach");
   return d;
 }
 
@@ -243,7 +264,8 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
     CompareSummary s;
     s.row = spec.key;
     s.name = spec.name;
-    double time_sum[2] = {0, 0};
+    double time_sum[2] = {0, 0}, approach_sum[2] = {0, 0};
+    bool approach_known[2] = {true, true};
     std::vector<double> mse, mean_mse;
     for (const CompareRecord& r : records) {
       if (r.row != spec.key) continue;
@@ -254,6 +276,14 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
         pooled[d]->trials += unit[d]->trials;
         pooled[d]->successes += unit[d]->successes;
         if (unit[d]->successes > 0) time_sum[d] += unit[d]->mean_time * static_cast<double>(unit[d]->successes);
+        pooled[d]->grasps += unit[d]->grasps;
+        // The mean over all pooled trials: each unit's mean weighted by its trials.
+        if (unit[d]->trials > 0) {
+          if (std::isfinite(unit[d]->mean_closest_approach))
+            approach_sum[d] += unit[d]->mean_closest_approach * static_cast<double>(unit[d]->trials);
+          else
+            approach_known[d] = false;  // a unit from before the graded signals: the pool is unknown
+        }
       }
       if (std::isfinite(r.action_mse)) mse.push_back(r.action_mse);
       if (std::isfinite(r.mean_predictor_mse)) mean_mse.push_back(r.mean_predictor_mse);
@@ -265,6 +295,7 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
       p.success_rate = p.trials > 0 ? static_cast<double>(p.successes) / static_cast<double>(p.trials) : 0.0;
       p.ci95 = wilson_interval(static_cast<long>(p.successes), static_cast<long>(p.trials));
       if (p.successes > 0) p.mean_time = time_sum[d] / static_cast<double>(p.successes);
+      if (approach_known[d] && p.trials > 0) p.mean_closest_approach = approach_sum[d] / static_cast<double>(p.trials);
     }
     if (!mse.empty()) {
       double m = 0, v = 0;
@@ -286,9 +317,13 @@ inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
     return fixed(100.0 * d.success_rate, 1) + " % [" + fixed(100.0 * d.ci95.lo, 1) + ", " +
            fixed(100.0 * d.ci95.hi, 1) + "] (" + std::to_string(d.successes) + "/" + std::to_string(d.trials) + ")";
   };
+  // Grasps and closest approach: "—" where a pooled unit predates them.
+  auto grasps = [](const DomainOutcome& d) {
+    return std::isfinite(d.mean_closest_approach) ? std::to_string(d.grasps) : std::string("—");
+  };
   std::string md =
-      "| Row | ID success [95 % CI] | OOD success [95 % CI] | ID time (s) | OOD time (s) | Open-loop action MSE | "
-      "Seeds |\n|---|---|---|---|---|---|---|\n";
+      "| Row | ID success [95 % CI] | OOD success [95 % CI] | ID time (s) | OOD time (s) | Grasps ID / OOD | "
+      "Closest approach ID / OOD (cm) | Open-loop action MSE | Seeds |\n|---|---|---|---|---|---|---|---|---|\n";
   double mean_predictor = std::numeric_limits<double>::quiet_NaN();
   for (const CompareSummary& r : rows) {
     const std::string mse =
@@ -296,11 +331,15 @@ inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
             ? fixed(r.action_mse, 4) + (r.seeds > 1 ? " ± " + fixed(r.action_mse_sd, 4) : std::string())
             : std::string("—");
     md += "| " + r.name + " | " + success(r.id) + " | " + success(r.ood) + " | " + fixed(r.id.mean_time, 2) + " | " +
-          fixed(r.ood.mean_time, 2) + " | " + mse + " | " + std::to_string(r.seeds) + " |\n";
+          fixed(r.ood.mean_time, 2) + " | " + grasps(r.id) + " / " + grasps(r.ood) + " | " +
+          fixed(100.0 * r.id.mean_closest_approach, 1) + " / " + fixed(100.0 * r.ood.mean_closest_approach, 1) +
+          " | " + mse + " | " + std::to_string(r.seeds) + " |\n";
     if (std::isfinite(r.mean_predictor_mse)) mean_predictor = r.mean_predictor_mse;
   }
   md += "\nSuccess pooled over seeds with the Wilson 95 % interval; time: mean simulated seconds over successful "
-        "trials; open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
+        "trials; grasps: trials in which the bowl was held; closest approach: the least horizontal distance of the "
+        "end effector to the bowl's axis before any grasp, mean over all trials (the default grasp tolerance is "
+        "1.2 cm); open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
   if (std::isfinite(mean_predictor)) md += "; the mean predictor's MSE on the same clips is " + fixed(mean_predictor, 4);
   return md + ".\n";
 }

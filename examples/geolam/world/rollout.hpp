@@ -6,6 +6,12 @@
 // asking again. A trial ends when the task succeeds (its time is the simulated
 // time at that step) or after max_steps.
 //
+// Besides success, each trial records whether the bowl was ever grasped and
+// how close (horizontally) the end effector came to the bowl's axis before
+// that: the success rate is binary and reads 0 % for every policy that never
+// completes the task, while the closest approach is a graded signal that
+// still orders such policies down to (and below) the grasp tolerance.
+//
 // Reference policies bracket a learned one:
 //   ExpertChunkPolicy  the ceiling: the scripted expert, planned H steps ahead
 //                      on a copy of the simulator (privileged state);
@@ -73,6 +79,14 @@ struct TrialResult {
   double time = 0.0;   // simulated seconds at success (or when the trial stopped)
   int64_t steps = 0;
   int64_t replans = 0;
+  // The simulator held the bowl after some step (RobotSim::holding()).
+  bool grasped = false;
+  // Metres: the least horizontal distance from the end effector to the bowl's
+  // axis (the distance the grasp test measures), over the start state and
+  // every step until the grasp (the grasping step included: its pose passed
+  // the test, so a grasp implies closest_approach <= physics.grasp_tolerance);
+  // after a grasp the bowl moves with the gripper and the distance says nothing.
+  double closest_approach = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct EvalResult {
@@ -81,6 +95,14 @@ struct EvalResult {
   double success_rate = 0.0;
   Interval ci95;  // Wilson
   double mean_time = std::numeric_limits<double>::quiet_NaN();  // over successful trials
+  // Graded signals for policies that never succeed: how often they got the
+  // bowl in hand, and how close they came to its axis (metres, over all
+  // trials; NaN without trials). The grasp tolerance is 1.2 cm, so a mean
+  // well above it says the gripper never got near, one close to it that it
+  // homed in but missed.
+  int64_t grasps = 0;
+  double grasp_rate = 0.0;
+  double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
 };
 
 EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64_t execute_prefix = 5,
@@ -164,13 +186,16 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
     throw std::runtime_error("evaluate: execute_prefix and max_steps must be >= 1, got " +
                              std::to_string(execute_prefix) + " and " + std::to_string(max_steps));
   EvalResult r;
-  double time_sum = 0.0;
+  double time_sum = 0.0, approach_sum = 0.0;
   RobotSim sim;
   for (const RobotScene& scene : scenes) {
     sim.reset(scene.config, scene.seed);
     policy.reset();
     TrialResult trial;
     trial.scene = scene;
+    // The same measure as RobotSim's grasp test (robot_sim.hpp, can_grasp).
+    auto approach = [&sim] { return robot_detail::dist_xy(sim.ee(), sim.bowl_position()); };
+    trial.closest_approach = approach();
     while (sim.steps() < max_steps && !trial.success) {
       Observation obs;
       if (policy.wants_frames()) obs.rgb = render(sim.state(), frames.width, frames.height, frames.render).rgb;
@@ -190,6 +215,10 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
       const int64_t n = std::min(execute_prefix, chunk.shape()[0]);
       for (int64_t s = 0; s < n && sim.steps() < max_steps; ++s) {
         sim.step(action_from_row(chunk.data() + 4 * s));
+        if (!trial.grasped) {
+          trial.closest_approach = std::min(trial.closest_approach, approach());
+          trial.grasped = sim.holding();
+        }
         if (sim.success()) {
           trial.success = true;
           break;
@@ -202,12 +231,16 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
       ++r.successes;
       time_sum += trial.time;
     }
+    if (trial.grasped) ++r.grasps;
+    approach_sum += trial.closest_approach;
     r.trials.push_back(trial);
   }
   const auto n = static_cast<long>(scenes.size());
   r.success_rate = n > 0 ? static_cast<double>(r.successes) / static_cast<double>(n) : 0.0;
   r.ci95 = wilson_interval(static_cast<long>(r.successes), n);
   if (r.successes > 0) r.mean_time = time_sum / static_cast<double>(r.successes);
+  r.grasp_rate = n > 0 ? static_cast<double>(r.grasps) / static_cast<double>(n) : 0.0;
+  if (n > 0) r.mean_closest_approach = approach_sum / static_cast<double>(n);
   return r;
 }
 
