@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "geolam/cli/commands.hpp"
-#include "geolam/probe/probe_report.hpp"
+#include "geolam/common/text_file.hpp"
 #include "geolam/wam/wam_policy.hpp"
 #include "geolam/world/rollout.hpp"
 #include "wam_cli.hpp"

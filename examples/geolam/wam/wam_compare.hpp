@@ -59,8 +59,8 @@
 #include <strata/strata.hpp>
 
 #include "geolam/common/content_hash.hpp"
+#include "geolam/common/text_file.hpp"
 #include "geolam/wam/compare_records.hpp"
-#include "geolam/probe/probe_report.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
 #include "geolam/wam/wam_artifact.hpp"
