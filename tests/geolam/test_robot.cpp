@@ -292,7 +292,9 @@ TEST(RobotRollout, ClosestApproachIsTheMinimumOverTheTrialNotTheEnd) {
   const auto& t = r.trials.front();
   EXPECT_EQ(t.steps, 2 * k);
   EXPECT_FALSE(t.grasped);
-  EXPECT_NEAR(t.closest_approach, start - k * L, 1e-9);  // the turning point, ...
+  // The turning point, ... (the harness passes the chunk as float rows, so
+  // each step's delta is rounded to float: about 1e-9 m per step here)
+  EXPECT_NEAR(t.closest_approach, start - k * L, 1e-7);
   RobotSim replay(scene.config, scene.seed);
   for (const Action& a : actions) replay.step(a);
   const double final_distance = dist_xy(replay.ee(), replay.bowl_position());
