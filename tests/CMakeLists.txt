@@ -130,6 +130,7 @@ set(STRATA_TESTS
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
   "test_attention|unit,simd|unit/test_attention.cpp"
   "test_attention_gradcheck|gradcheck,simd|unit/test_attention_gradcheck.cpp"
+  "test_attention_packed|unit,simd|unit/test_attention_packed.cpp"
   "test_gemm|unit,simd|unit/test_gemm.cpp"
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
   # GeoLAM example code (examples/geolam/, linked as geolam::common)

@@ -18,6 +18,14 @@
 //
 // Tiles that a mask removes entirely (causal, key padding, group) are skipped
 // in both passes; AttentionStats counts them for the forward.
+//
+// Operands are read where they lie (HeadView): a head's rows need only be
+// contiguous, so the [B,H,N,D] transposes of [B,N,H,D] projections and the
+// heads inside a packed [B,N,(H+2·Hkv)·D] projection cost no copy. Two ops
+// share the passes: attention_flash on q, k, v tensors, and
+// attention_flash_packed on one packed projection, whose backward writes a
+// single gradient for it (FlashAttention's qkv-packed form): no split, no
+// head merge, no scattered slice gradients.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -65,19 +73,43 @@ T* thread_scratch(int slot, std::size_t n) {
   return b.data();
 }
 
+// Row n of head (b, h) of a [B, H, N, D] operand starts at
+// p + b·sb + h·sh + n·sn, its D features contiguous.
+template <class P>
+struct HeadView {
+  P* p = nullptr;
+  int64_t sb = 0, sh = 0, sn = 0;
+  P* row(int64_t b, int64_t h, int64_t n) const { return p + b * sb + h * sh + n * sn; }
+};
+
+// x itself when its last axis is dense (any other strides are fine), else a
+// contiguous copy; detached either way.
 template <class T>
-Tensor<T> contiguous_data(const Tensor<T>& x) {
-  return x.is_contiguous() ? x.detach() : copy_contiguous(x);
+Tensor<T> dense_rows(const Tensor<T>& x) {
+  return x.strides()[x.ndim() - 1] == 1 || x.shape()[x.ndim() - 1] <= 1 ? x.detach() : copy_contiguous(x);
 }
 
-// mul·Xᵀ of every (batch, KV head) of each source X cut into key tiles, each
-// a zero-padded [D, kTileK] block: the backward's B operand of S = Q·Kᵀ and
-// dP = dO·Vᵀ at full vector width. All sources in one parallel region.
-// Tensors (not std::vector) so memory_stats() sees them.
+// x: [B, H, N, D] with dense rows (dense_rows).
+template <class P, class T>
+HeadView<P> head_view(const Tensor<T>& x) {
+  return {x.data(), x.strides()[0], x.strides()[1], x.strides()[2]};
+}
+
+// x: [B, N, W] with dense rows, holding `heads` heads of D features from
+// feature `first` on: the [B, heads, N, D] view of them.
+template <class P, class T>
+HeadView<P> packed_head_view(const Tensor<T>& x, int64_t first, int64_t D) {
+  return {x.data() + first, x.strides()[0], D, x.strides()[1]};
+}
+
+// Xᵀ of every (batch, KV head) of each source X [B, Hkv, M, D] cut into key
+// tiles, each a zero-padded [D, kTileK] block: the backward's B operand of
+// S = Q·Kᵀ and dP = dO·Vᵀ at full vector width. All sources in one parallel
+// region. Tensors (not std::vector) so memory_stats() sees them.
 template <class T>
-std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<std::pair<const T*, T>>& srcs, int64_t BHkv, int64_t M,
-                                             int64_t D) {
-  int64_t nkt = ceil_div(M, kTileK), per_src = BHkv * nkt;
+std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<HeadView<const T>>& srcs, int64_t B, int64_t Hkv,
+                                             int64_t M, int64_t D) {
+  int64_t nkt = ceil_div(M, kTileK), per_src = B * Hkv * nkt;
   std::vector<Tensor<T>> out;
   for (std::size_t i = 0; i < srcs.size(); ++i) out.push_back(zeros<T>(Shape{per_src, D, kTileK}));
   int64_t jobs = static_cast<int64_t>(srcs.size()) * per_src;
@@ -86,30 +118,35 @@ std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<std::pair<const T
       std::size_t which = static_cast<std::size_t>(t / per_src);
       int64_t u = t % per_src, bk = u / nkt, kt = u % nkt, j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
       T* dst = out[which].data() + u * D * kTileK;
-      const T* src = srcs[which].first + (bk * M + j0) * D;
-      T mul = srcs[which].second;
+      const HeadView<const T>& x = srcs[which];
+      const T* src = x.row(bk / Hkv, bk % Hkv, j0);
       for (int64_t c = 0; c < nc; ++c)
-        for (int64_t dd = 0; dd < D; ++dd) dst[dd * kTileK + c] = src[c * D + dd] * mul;
+        for (int64_t dd = 0; dd < D; ++dd) dst[dd * kTileK + c] = src[c * x.sn + dd];
     }
   });
   return out;
 }
 
-// mul·X, same layout: the backward's query operand for the scores, with the
-// softmax scale and log2(e) folded in as the forward folds them into its
-// transposed query tile (the same products, so both passes compute the same
-// scores).
+// mul·X as a contiguous [B, H, N, D]: the backward's query operand for the
+// scores, with the softmax scale and log2(e) folded in as the forward folds
+// them into its transposed query tile (the same products, so both passes
+// compute the same scores).
 template <class T>
-Tensor<T> scaled_copy(const T* src, const Shape& shape, T mul) {
-  Tensor<T> out = empty<T>(shape);
+Tensor<T> scaled_copy(HeadView<const T> x, const AttnDims& d, T mul) {
+  Tensor<T> out = empty<T>(Shape{d.B, d.H, d.N, d.D});
   T* dst = out.data();
-  parallel_for(out.numel(), elementwise_grain(out.numel()), [&](int64_t lo, int64_t hi) {
-    for (int64_t i = lo; i < hi; ++i) dst[i] = src[i] * mul;
-  });
+  const int64_t rows = d.B * d.H * d.N, D = d.D;
+  parallel_for(rows, std::max<int64_t>(1, elementwise_grain(out.numel()) / std::max<int64_t>(D, 1)),
+               [&](int64_t lo, int64_t hi) {
+                 for (int64_t i = lo; i < hi; ++i) {
+                   const T* src = x.row(i / (d.H * d.N), i / d.N % d.H, i % d.N);
+                   for (int64_t dd = 0; dd < D; ++dd) dst[i * D + dd] = src[dd] * mul;
+                 }
+               });
   return out;
 }
 
-// Everything a pass reads: contiguous data pointers, the bias through
+// Everything a pass reads: the operands where they lie, the bias through
 // broadcast strides, the mask plan.
 template <class T>
 struct FlashArgs {
@@ -117,9 +154,9 @@ struct FlashArgs {
   T scale = 1;               // the softmax scale (natural units, for dQ and dK)
   T log2e = T(1.4426950408889634);
   T score_mul = 1;           // scale·log2(e), folded into the queries of the scores
-  const T* q = nullptr;      // [B,H,N,D]
-  const T* k = nullptr;      // [B,Hkv,M,D]
-  const T* v = nullptr;
+  HeadView<const T> q;       // [B,H,N,D]
+  HeadView<const T> k;       // [B,Hkv,M,D]
+  HeadView<const T> v;
   const T* kt = nullptr;     // backward: packed Kᵀ tiles
   const T* qs = nullptr;     // backward: scale·log2(e)·Q [B,H,N,D]
   const T* bias = nullptr;   // null when there is none
@@ -128,8 +165,8 @@ struct FlashArgs {
 
 // The kernel arguments shared by the forward and backward passes.
 template <class T>
-FlashArgs<T> flash_args(const MaskPlan& plan, double scale, const T* q, const T* k, const T* v, const T* kt,
-                        const Tensor<T>& bias, const Shape& scores_shape) {
+FlashArgs<T> flash_args(const MaskPlan& plan, double scale, HeadView<const T> q, HeadView<const T> k,
+                        HeadView<const T> v, const Tensor<T>& bias) {
   FlashArgs<T> a;
   a.plan = &plan;
   a.scale = static_cast<T>(scale);
@@ -137,10 +174,10 @@ FlashArgs<T> flash_args(const MaskPlan& plan, double scale, const T* q, const T*
   a.q = q;
   a.k = k;
   a.v = v;
-  a.kt = kt;
   if (bias.defined()) {
+    const AttnDims& d = plan.d;
     a.bias = bias.data();
-    a.bias_st = broadcast_strides(bias.shape(), bias.strides(), scores_shape);
+    a.bias_st = broadcast_strides(bias.shape(), bias.strides(), Shape{d.B, d.H, d.N, d.M});
   }
   return a;
 }
@@ -178,7 +215,8 @@ void finish_scores(const FlashArgs<T>& a, TileKind kind, int64_t b, int64_t h, i
   }
 }
 
-// out [B,H,N,D], lse [B,H,N] (base 2); counts[task] = {computed, skipped} tiles.
+// out [B,H,N,D] (any dense-row layout), lse [B,H,N] (base 2);
+// computed[task], skipped[task]: tiles.
 //
 // A tile's scores are kept transposed, keys × queries: S^T = K·(scale·log2e·Q)ᵀ
 // with the query tile scaled and transposed once per task (the scale and
@@ -189,7 +227,7 @@ void finish_scores(const FlashArgs<T>& a, TileKind kind, int64_t b, int64_t h, i
 // still the sum over d in order of the same products as in the backward's
 // row-major tile, so both passes see the same bits.
 template <class T>
-void flash_forward_kernel(const FlashArgs<T>& a, T* out, T* lse, int64_t* computed, int64_t* skipped) {
+void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_t* computed, int64_t* skipped) {
   const AttnDims& d = a.plan->d;
   const int64_t D = d.D, N = d.N, M = d.M, G = d.group();
   const int64_t nqt = ceil_div(N, kTileQ), nkt = ceil_div(M, kTileK);
@@ -202,10 +240,10 @@ void flash_forward_kernel(const FlashArgs<T>& a, T* out, T* lse, int64_t* comput
     T* l = thread_scratch<T>(4, static_cast<std::size_t>(kTileQ));
     T* alpha = thread_scratch<T>(5, static_cast<std::size_t>(kTileQ));
     for (int64_t t = lo; t < hi; ++t) {
-      int64_t bh = t / nqt, b = bh / d.H, h = bh % d.H, bk = b * d.Hkv + h / G;
+      int64_t bh = t / nqt, b = bh / d.H, h = bh % d.H, kvh = h / G;
       int64_t qt = zigzag(t % nqt, nqt);
       int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
-      transpose_rows(a.q + (bh * N + i0) * D, nr, D, qtr, kTileQ, a.score_mul);
+      transpose_rows(a.q.row(b, h, i0), a.q.sn, nr, D, qtr, kTileQ, a.score_mul);
       std::fill(acc, acc + nr * D, T(0));
       std::fill(m, m + nr, -std::numeric_limits<T>::infinity());
       std::fill(l, l + nr, T(0));
@@ -218,18 +256,18 @@ void flash_forward_kernel(const FlashArgs<T>& a, T* out, T* lse, int64_t* comput
           continue;
         }
         ++done;
-        gemm_tile(nc, nr, D, a.k + (bk * M + j0) * D, D, qtr, kTileQ, st, kTileQ, false);
+        gemm_tile(nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
         finish_scores(a, kind, b, h, i0, nr, j0, nc, st, 1, kTileQ, false);
         softmax_columns(st, kTileQ, nc, nr, m, l, alpha);
         for (int64_t r = 0; r < nr; ++r)
           if (alpha[r] != T(1)) scale_row(acc + r * D, D, alpha[r]);
-        gemm_tile_tn(nr, D, nc, st, kTileQ, a.v + (bk * M + j0) * D, D, acc, D, true);  // O += P·V
+        gemm_tile_tn(nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true);  // O += P·V
       }
-      T* o = out + (bh * N + i0) * D;
+      T* o = out.row(b, h, i0);
       for (int64_t r = 0; r < nr; ++r) {
         // l > 0: make_mask_plan rejected rows that read no key.
         T inv = T(1) / l[r];
-        for (int64_t dd = 0; dd < D; ++dd) o[r * D + dd] = acc[r * D + dd] * inv;
+        for (int64_t dd = 0; dd < D; ++dd) o[r * out.sn + dd] = acc[r * D + dd] * inv;
         lse[bh * N + i0 + r] = m[r] + std::log2(l[r]);
       }
       computed[t] = done;
@@ -245,15 +283,19 @@ inline int64_t backward_chunks(int64_t BH, int64_t nqt) {
   return std::clamp<int64_t>(ceil_div(8, BH), 1, nqt);
 }
 
+// Where the backward writes: dq [B,H,N,D], dk, dv [B,Hkv,M,D] in any
+// dense-row layout, zeroed; dsb the full [B,H,N,M] dS for a bias gradient,
+// or null.
 template <class T>
-struct FlashGrads {
-  Tensor<T> dq, dk, dv, dbias;  // dbias: the full [B,H,N,M] dS, or undefined
+struct FlashGradViews {
+  HeadView<T> dq, dk, dv;
+  T* dsb = nullptr;
 };
 
-// o, go: [B,H,N,D] (contiguous), lse [B,H,N].
+// o, go: [B,H,N,D] (any dense-row layout), lse [B,H,N].
 template <class T>
-FlashGrads<T> flash_backward_kernel(const FlashArgs<T>& a, const T* vt, const T* o, const T* go, const T* lse,
-                                    bool want_dbias) {
+void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T> o, HeadView<const T> go,
+                           const T* lse, const FlashGradViews<T>& out) {
   const AttnDims& d = a.plan->d;
   const int64_t D = d.D, N = d.N, M = d.M, G = d.group(), BH = d.B * d.H;
   const int64_t nqt = ceil_div(N, kTileQ), nkt = ceil_div(M, kTileK);
@@ -265,51 +307,46 @@ FlashGrads<T> flash_backward_kernel(const FlashArgs<T>& a, const T* vt, const T*
     return r == c || r == 2 * chunks - 1 - c;
   };
   const int64_t tasks = BH * chunks;
-  FlashGrads<T> r;
-  r.dq = zeros<T>(Shape{d.B, d.H, N, D});
-  r.dk = zeros<T>(Shape{d.B, d.Hkv, M, D});
-  r.dv = zeros<T>(Shape{d.B, d.Hkv, M, D});
-  if (want_dbias) r.dbias = zeros<T>(Shape{d.B, d.H, N, M});
-  // One task per (b, h) writing its own KV head: the partials are the result.
+  // One task per (b, h) writing its own KV head: the result is written in
+  // place. Otherwise each task has private dK, dV partials [M, D].
   const bool direct = chunks == 1 && G == 1;
-  Tensor<T> pk = direct ? r.dk : zeros<T>(Shape{tasks, M, D});
-  Tensor<T> pv = direct ? r.dv : zeros<T>(Shape{tasks, M, D});
-  T* dq = r.dq.data();
-  T* dsb = want_dbias ? r.dbias.data() : nullptr;
-  T* dkp = pk.data();
-  T* dvp = pv.data();
+  Tensor<T> pk = direct ? Tensor<T>() : zeros<T>(Shape{tasks, M, D});
+  Tensor<T> pv = direct ? Tensor<T>() : zeros<T>(Shape{tasks, M, D});
+  T* dsb = out.dsb;
   std::vector<T> delta(static_cast<std::size_t>(BH * N));  // rowsum(dO ∘ O), written by the task owning the row
   parallel_for(tasks, task_grain(10 * std::min(per * kTileQ, N) * M * D), [&](int64_t lo, int64_t hi) {
     T* p = thread_scratch<T>(0, static_cast<std::size_t>(kTileQ * kTileK));
     T* dp = thread_scratch<T>(1, static_cast<std::size_t>(kTileQ * kTileK));
     for (int64_t t = lo; t < hi; ++t) {
-      int64_t bh = t / chunks, c = t % chunks, b = bh / d.H, h = bh % d.H, bk = b * d.Hkv + h / G;
-      T* dk_t = dkp + t * M * D;
-      T* dv_t = dvp + t * M * D;
+      int64_t bh = t / chunks, c = t % chunks, b = bh / d.H, h = bh % d.H, kvh = h / G, bk = b * d.Hkv + kvh;
+      T* dk_t = direct ? out.dk.row(b, kvh, 0) : pk.data() + t * M * D;
+      T* dv_t = direct ? out.dv.row(b, kvh, 0) : pv.data() + t * M * D;
+      const int64_t ldk = direct ? out.dk.sn : D, ldv = direct ? out.dv.sn : D;
       for (int64_t qt = 0; qt < nqt; ++qt) {
         if (!owns(c, qt)) continue;
-        for (int64_t i = bh * N + qt * kTileQ; i < bh * N + std::min(N, (qt + 1) * kTileQ); ++i) {
+        for (int64_t i = qt * kTileQ; i < std::min(N, (qt + 1) * kTileQ); ++i) {
+          const T* gr = go.row(b, h, i);
+          const T* orow = o.row(b, h, i);
           T sacc = 0;
-          for (int64_t dd = 0; dd < D; ++dd) sacc += go[i * D + dd] * o[i * D + dd];
-          delta[static_cast<std::size_t>(i)] = sacc;
+          for (int64_t dd = 0; dd < D; ++dd) sacc += gr[dd] * orow[dd];
+          delta[static_cast<std::size_t>(bh * N + i)] = sacc;
         }
       }
       for (int64_t kt = 0; kt < nkt; ++kt) {
         int64_t j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
-        const T* k_tile = a.k + (bk * M + j0) * D;
+        const T* k_tile = a.k.row(b, kvh, j0);
         for (int64_t qt = 0; qt < nqt; ++qt) {
           if (!owns(c, qt)) continue;
           int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
           TileKind kind = a.plan->classify(b, i0, i0 + nr, j0, j0 + nc);
           if (kind == TileKind::skip) continue;
-          const T* q_tile = a.q + (bh * N + i0) * D;
-          const T* go_tile = go + (bh * N + i0) * D;
+          const T* go_tile = go.row(b, h, i0);
           gemm_tile(nr, kTileK, D, a.qs + (bh * N + i0) * D, D, a.kt + (bk * nkt + kt) * D * kTileK, kTileK, p, kTileK,
                     false);
           finish_scores(a, kind, b, h, i0, nr, j0, nc, p, kTileK, 1, true);
           for (int64_t rr = 0; rr < nr; ++rr) exp2_shift(p + rr * kTileK, kTileK, lse[bh * N + i0 + rr]);
-          gemm_tile(nr, kTileK, D, go_tile, D, vt + (bk * nkt + kt) * D * kTileK, kTileK, dp, kTileK, false);
-          gemm_tile_tn(nc, D, nr, p, kTileK, go_tile, D, dv_t + j0 * D, D, true);  // dV += Pᵀ·dO
+          gemm_tile(nr, kTileK, D, go_tile, go.sn, vt + (bk * nkt + kt) * D * kTileK, kTileK, dp, kTileK, false);
+          gemm_tile_tn(nc, D, nr, p, kTileK, go_tile, go.sn, dv_t + j0 * ldv, ldv, true);  // dV += Pᵀ·dO
           // dS = P ∘ (dP - delta), the gradient of the scaled, biased scores
           // (saved for dbias), then times the softmax scale, in one pass.
           for (int64_t rr = 0; rr < nr; ++rr) {
@@ -322,52 +359,44 @@ FlashGrads<T> flash_backward_kernel(const FlashArgs<T>& a, const T* vt, const T*
             }
             for (int64_t cc = 0; cc < kTileK; ++cc) pr[cc] = pr[cc] * (dpr[cc] - dl) * a.scale;
           }
-          gemm_tile(nr, D, nc, p, kTileK, k_tile, D, dq + (bh * N + i0) * D, D, true);  // dQ += scale·dS·K
-          gemm_tile_tn(nc, D, nr, p, kTileK, q_tile, D, dk_t + j0 * D, D, true);  // dK += scale·dSᵀ·Q
+          gemm_tile(nr, D, nc, p, kTileK, k_tile, a.k.sn, out.dq.row(b, h, i0), out.dq.sn, true);  // dQ += scale·dS·K
+          gemm_tile_tn(nc, D, nr, p, kTileK, a.q.row(b, h, i0), a.q.sn, dk_t + j0 * ldk, ldk, true);  // dK += scale·dSᵀ·Q
         }
       }
     }
   });
   if (!direct) {
     // dK[b, kvh] = Σ over its G query heads and their chunks, in that fixed order.
-    T* dk = r.dk.data();
-    T* dv = r.dv.data();
+    const T* dkp = pk.data();
+    const T* dvp = pv.data();
     int64_t rows = d.B * d.Hkv * M, per_head = G * chunks;
     parallel_for(rows, std::max<int64_t>(1, 8192 / std::max<int64_t>(D, 1)), [&](int64_t lo, int64_t hi) {
       for (int64_t row = lo; row < hi; ++row) {
         int64_t bk = row / M, j = row % M, b = bk / d.Hkv, kvh = bk % d.Hkv;
         int64_t first = (b * d.H + kvh * G) * chunks;  // tasks of this KV head are consecutive
+        T* dk = out.dk.row(b, kvh, j);
+        T* dv = out.dv.row(b, kvh, j);
         for (int64_t u = 0; u < per_head; ++u) {
           const T* sk = dkp + ((first + u) * M + j) * D;
           const T* sv = dvp + ((first + u) * M + j) * D;
           for (int64_t dd = 0; dd < D; ++dd) {
-            dk[row * D + dd] += sk[dd];
-            dv[row * D + dd] += sv[dd];
+            dk[dd] += sk[dd];
+            dv[dd] += sv[dd];
           }
         }
       }
     });
   }
-  return r;
 }
 
-// The op: q [B,H,N,D], k, v [B,Hkv,M,D] -> [B,H,N,D]. Differentiable once
-// (the backward is a raw kernel): create_graph through it raises.
+// The forward of both ops: fills out and returns the log-sum-exp [B,H,N].
 template <class T>
-Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T>& v, const AttentionOptions<T>& opt,
-                          const MaskPlan& plan, double scale, AttentionStats* stats) {
-  profiler::Scope scope("attention_flash");
-  const AttnDims& d = plan.d;
-  Tensor<T> qc = contiguous_data(q), kc = contiguous_data(k), vc = contiguous_data(v);
-  Tensor<T> out(Shape{d.B, d.H, d.N, d.D});
+Tensor<T> flash_forward(const FlashArgs<T>& a, HeadView<T> out, AttentionStats* stats) {
+  const AttnDims& d = a.plan->d;
   Tensor<T> lse(Shape{d.B, d.H, d.N});
-  int64_t nqt = ceil_div(d.N, kTileQ);
-  std::vector<int64_t> computed(static_cast<std::size_t>(d.B * d.H * nqt), 0), skipped(computed.size(), 0);
-  if (out.numel() > 0) {
-    FlashArgs<T> a =
-        flash_args<T>(plan, scale, qc.data(), kc.data(), vc.data(), nullptr, opt.bias, Shape{d.B, d.H, d.N, d.M});
-    flash_forward_kernel(a, out.data(), lse.data(), computed.data(), skipped.data());
-  }
+  std::vector<int64_t> computed(static_cast<std::size_t>(d.B * d.H * ceil_div(d.N, kTileQ)), 0),
+      skipped(computed.size(), 0);
+  if (lse.numel() > 0 && d.D > 0) flash_forward_kernel(a, out, lse.data(), computed.data(), skipped.data());
   if (stats) {
     stats->ran = AttentionImpl::flash;
     stats->tiles_computed = stats->tiles_skipped = 0;
@@ -376,6 +405,38 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
       stats->tiles_skipped += skipped[i];
     }
   }
+  return lse;
+}
+
+// The backward of both ops: adds the gradients into out (zeroed), and
+// returns the bias gradient (of the bias's shape) when want_dbias.
+template <class T>
+Tensor<T> flash_backward(FlashArgs<T> a, const Tensor<T>& bias, HeadView<const T> o, HeadView<const T> go,
+                         const Tensor<T>& lse, FlashGradViews<T> out, bool want_dbias) {
+  const AttnDims& d = a.plan->d;
+  std::vector<Tensor<T>> packed = pack_transposed_tiles<T>({a.k, a.v}, d.B, d.Hkv, d.M, d.D);
+  a.kt = packed[0].data();
+  Tensor<T> qs = scaled_copy(a.q, d, a.score_mul);
+  a.qs = qs.data();
+  Tensor<T> ds = want_dbias ? zeros<T>(Shape{d.B, d.H, d.N, d.M}) : Tensor<T>();
+  out.dsb = want_dbias ? ds.data() : nullptr;
+  flash_backward_kernel(a, packed[1].data(), o, go, lse.data(), out);
+  return want_dbias ? sum_to(ds, bias.shape()) : Tensor<T>();
+}
+
+// The op: q [B,H,N,D], k, v [B,Hkv,M,D] -> [B,H,N,D], any of them strided
+// (a copy only when a head's rows are not dense). Differentiable once (the
+// backward is a raw kernel): create_graph through it raises.
+template <class T>
+Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T>& v, const AttentionOptions<T>& opt,
+                          const MaskPlan& plan, double scale, AttentionStats* stats) {
+  profiler::Scope scope("attention_flash");
+  const AttnDims& d = plan.d;
+  Tensor<T> qc = dense_rows(q), kc = dense_rows(k), vc = dense_rows(v);
+  Tensor<T> out(Shape{d.B, d.H, d.N, d.D});
+  FlashArgs<T> a = flash_args<T>(plan, scale, head_view<const T>(qc), head_view<const T>(kc), head_view<const T>(vc),
+                                 opt.bias);
+  Tensor<T> lse = flash_forward(a, head_view<T>(out), stats);
   Tensor<T> bias = opt.bias;
   return autograd::record<T>(
       "scaled_dot_product_attention(flash)", out, {q, k, v, bias},
@@ -383,28 +444,65 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
        sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan, scale](const Tensor<T>& g,
                                                                                autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash)";
-        const Tensor<T>& q = sq.get(name);
-        const Tensor<T>& k = sk.get(name);
-        const Tensor<T>& v = sv.get(name);
         const Tensor<T>& bias = sb.get(name);
+        Tensor<T> qc = dense_rows(sq.get(name)), kc = dense_rows(sk.get(name)), vc = dense_rows(sv.get(name));
+        Tensor<T> gc = dense_rows(g);
         const AttnDims& d = plan.d;
-        if (o.numel() == 0 || d.M == 0)
-          return autograd::Grads<T>{zeros<T>(q.shape()), zeros<T>(k.shape()), zeros<T>(v.shape()),
-                                    bias.defined() ? zeros<T>(bias.shape()) : Tensor<T>()};
-        Tensor<T> qc = contiguous_data(q), kc = contiguous_data(k), vc = contiguous_data(v), gc = contiguous_data(g);
-        std::vector<Tensor<T>> packed = pack_transposed_tiles<T>(
-            {{kc.data(), T(1)}, {vc.data(), T(1)}}, d.B * d.Hkv, d.M, d.D);
-        const Tensor<T>& kt = packed[0];
-        const Tensor<T>& vt = packed[1];
-        FlashArgs<T> a =
-            flash_args<T>(plan, scale, qc.data(), kc.data(), vc.data(), kt.data(), bias, Shape{d.B, d.H, d.N, d.M});
-        Tensor<T> qs = scaled_copy(qc.data(), qc.shape(), a.score_mul);
-        a.qs = qs.data();
-        bool want_db = bias.defined() && need[3];
-        FlashGrads<T> r = flash_backward_kernel(a, vt.data(), o.data(), gc.data(), lse.data(), want_db);
-        Tensor<T> db = want_db ? sum_to(r.dbias, bias.shape()) : Tensor<T>();
-        return autograd::Grads<T>{need[0] ? r.dq : Tensor<T>(), need[1] ? r.dk : Tensor<T>(),
-                                  need[2] ? r.dv : Tensor<T>(), db};
+        Tensor<T> dq = zeros<T>(qc.shape()), dk = zeros<T>(kc.shape()), dv = zeros<T>(vc.shape()), db;
+        const bool want_db = bias.defined() && need[3];
+        if (o.numel() > 0 && d.M > 0 && d.D > 0) {
+          FlashArgs<T> a = flash_args<T>(plan, scale, head_view<const T>(qc), head_view<const T>(kc),
+                                         head_view<const T>(vc), bias);
+          FlashGradViews<T> gv{head_view<T>(dq), head_view<T>(dk), head_view<T>(dv)};
+          db = flash_backward(a, bias, head_view<const T>(o), head_view<const T>(gc), lse, gv, want_db);
+        } else if (want_db) {
+          db = zeros<T>(bias.shape());
+        }
+        return autograd::Grads<T>{need[0] ? dq : Tensor<T>(), need[1] ? dk : Tensor<T>(), need[2] ? dv : Tensor<T>(),
+                                  db};
+      },
+      false);
+}
+
+// The packed op: qkv [B, N, (H + 2·Hkv)·D], the H query heads, then the Hkv
+// key heads, then the Hkv value heads, each head's D features together ->
+// [B, N, H·D], the heads side by side. Its backward returns one [B, N,
+// (H + 2·Hkv)·D] gradient. Differentiable once, as attention_flash.
+template <class T>
+Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>& opt, const MaskPlan& plan,
+                                 double scale, AttentionStats* stats) {
+  profiler::Scope scope("attention_flash");
+  const AttnDims& d = plan.d;
+  const int64_t kv0 = d.H * d.D, v0 = (d.H + d.Hkv) * d.D;
+  Tensor<T> x = dense_rows(qkv);
+  Tensor<T> out(Shape{d.B, d.N, d.H * d.D});
+  FlashArgs<T> a = flash_args<T>(plan, scale, packed_head_view<const T>(x, 0, d.D),
+                                 packed_head_view<const T>(x, kv0, d.D), packed_head_view<const T>(x, v0, d.D),
+                                 opt.bias);
+  Tensor<T> lse = flash_forward(a, packed_head_view<T>(out, 0, d.D), stats);
+  Tensor<T> bias = opt.bias;
+  return autograd::record<T>(
+      "scaled_dot_product_attention(flash, packed)", out, {qkv, bias},
+      [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan, scale,
+       kv0, v0](const Tensor<T>& g, autograd::Needs need) {
+        const char* name = "scaled_dot_product_attention(flash, packed)";
+        const Tensor<T>& bias = sb.get(name);
+        Tensor<T> x = dense_rows(sx.get(name)), gc = dense_rows(g);
+        const AttnDims& d = plan.d;
+        Tensor<T> dx = zeros<T>(x.shape()), db;
+        const bool want_db = bias.defined() && need[1];
+        if (o.numel() > 0 && d.D > 0) {
+          FlashArgs<T> a = flash_args<T>(plan, scale, packed_head_view<const T>(x, 0, d.D),
+                                         packed_head_view<const T>(x, kv0, d.D),
+                                         packed_head_view<const T>(x, v0, d.D), bias);
+          FlashGradViews<T> gv{packed_head_view<T>(dx, 0, d.D), packed_head_view<T>(dx, kv0, d.D),
+                               packed_head_view<T>(dx, v0, d.D)};
+          db = flash_backward(a, bias, packed_head_view<const T>(o, 0, d.D), packed_head_view<const T>(gc, 0, d.D),
+                              lse, gv, want_db);
+        } else if (want_db) {
+          db = zeros<T>(bias.shape());
+        }
+        return autograd::Grads<T>{need[0] ? dx : Tensor<T>(), db};
       },
       false);
 }

@@ -74,12 +74,13 @@ inline void softmax_columns_portable(T* st, int64_t ld, int64_t nk, int64_t w, T
   }
 }
 
-// dst[c·ldd + r] = mul·src[r·cols + c]: a tile of rows × cols transposed and scaled.
+// dst[c·ldd + r] = mul·src[r·lds + c]: a tile of rows × cols transposed and scaled.
 template <class T>
-inline void transpose_rows_portable(const T* src, int64_t rows, int64_t cols, T* dst, int64_t ldd, T mul) {
+inline void transpose_rows_portable(const T* src, int64_t lds, int64_t rows, int64_t cols, T* dst, int64_t ldd,
+                                    T mul) {
   for (int64_t r0 = 0; r0 < rows; r0 += 8)  // 8-row strips: the reads stay in a few lines
     for (int64_t c = 0; c < cols; ++c)
-      for (int64_t r = r0; r < std::min(rows, r0 + 8); ++r) dst[c * ldd + r] = src[r * cols + c] * mul;
+      for (int64_t r = r0; r < std::min(rows, r0 + 8); ++r) dst[c * ldd + r] = src[r * lds + c] * mul;
 }
 
 template <class T>
@@ -283,10 +284,11 @@ inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, fl
   }
 }
 
-// dst[c·ldd + r] = mul·src[r·cols + c] in 16 × 16 blocks, each transposed in
+// dst[c·ldd + r] = mul·src[r·lds + c] in 16 × 16 blocks, each transposed in
 // registers (unpack within 128-bit lanes, then two rounds of lane shuffles);
 // the edges of a block are masked.
-inline void transpose_rows_f32(const float* src, int64_t rows, int64_t cols, float* dst, int64_t ldd, float mul) {
+inline void transpose_rows_f32(const float* src, int64_t lds, int64_t rows, int64_t cols, float* dst, int64_t ldd,
+                               float mul) {
   const __m512 mv = _mm512_set1_ps(mul);
   for (int64_t r0 = 0; r0 < rows; r0 += 16) {
     int64_t nr = std::min<int64_t>(16, rows - r0);
@@ -296,7 +298,7 @@ inline void transpose_rows_f32(const float* src, int64_t rows, int64_t cols, flo
       __mmask16 cmask = static_cast<__mmask16>(nc == 16 ? 0xFFFFu : (1u << nc) - 1u);
       __m512 x[16], t[16];
       for (int i = 0; i < 16; ++i)
-        x[i] = i < nr ? _mm512_mul_ps(_mm512_maskz_loadu_ps(cmask, src + (r0 + i) * cols + c0), mv) : _mm512_setzero_ps();
+        x[i] = i < nr ? _mm512_mul_ps(_mm512_maskz_loadu_ps(cmask, src + (r0 + i) * lds + c0), mv) : _mm512_setzero_ps();
       for (int k = 0; k < 8; ++k) {  // t: pairs of rows interleaved per lane
         t[2 * k] = _mm512_unpacklo_ps(x[2 * k], x[2 * k + 1]);
         t[2 * k + 1] = _mm512_unpackhi_ps(x[2 * k], x[2 * k + 1]);
@@ -529,11 +531,11 @@ inline void softmax_columns(T* st, int64_t ld, int64_t nk, int64_t w, T* m, T* l
 }
 
 template <class T>
-inline void transpose_rows(const T* src, int64_t rows, int64_t cols, T* dst, int64_t ldd, T mul) {
+inline void transpose_rows(const T* src, int64_t lds, int64_t rows, int64_t cols, T* dst, int64_t ldd, T mul) {
 #if defined(STRATA_ISA_AVX512)
-  if constexpr (std::is_same_v<T, float>) return transpose_rows_f32(src, rows, cols, dst, ldd, mul);
+  if constexpr (std::is_same_v<T, float>) return transpose_rows_f32(src, lds, rows, cols, dst, ldd, mul);
 #endif
-  transpose_rows_portable(src, rows, cols, dst, ldd, mul);
+  transpose_rows_portable(src, lds, rows, cols, dst, ldd, mul);
 }
 
 template <class T>

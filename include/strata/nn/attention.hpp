@@ -85,8 +85,12 @@ class MultiHeadAttention : public Module<T> {
     check_input(x, cfg_.dim, "input");
     if (cfg_.cross) return forward(x, x, opt, cache, layer);
     const auto& c = cfg_;
-    auto parts = split(qkv->forward(x), std::vector<int64_t>{c.num_heads * c.head_dim, c.num_kv_heads * c.head_dim,
-                                                             c.num_kv_heads * c.head_dim},
+    Tensor<T> packed = qkv->forward(x);
+    // Nothing acts on single heads: attention reads them in the projection.
+    if (!q_norm && cache == nullptr)
+      return proj->forward(scaled_dot_product_attention_packed(packed, c.num_heads, c.num_kv_heads, opt));
+    auto parts = split(packed, std::vector<int64_t>{c.num_heads * c.head_dim, c.num_kv_heads * c.head_dim,
+                                                    c.num_kv_heads * c.head_dim},
                        -1);
     return attend(x, heads(parts[0], c.num_heads), heads(parts[1], c.num_kv_heads), heads(parts[2], c.num_kv_heads),
                   opt, cache, layer);
