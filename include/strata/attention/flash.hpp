@@ -111,7 +111,7 @@ std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<HeadView<const T>
                                              int64_t M, int64_t D) {
   int64_t nkt = ceil_div(M, kTileK), per_src = B * Hkv * nkt;
   std::vector<Tensor<T>> out;
-  for (std::size_t i = 0; i < srcs.size(); ++i) out.push_back(zeros<T>(Shape{per_src, D, kTileK}));
+  for (std::size_t i = 0; i < srcs.size(); ++i) out.push_back(empty<T>(Shape{per_src, D, kTileK}));
   int64_t jobs = static_cast<int64_t>(srcs.size()) * per_src;
   parallel_for(jobs, std::max<int64_t>(1, 4096 / std::max<int64_t>(D, 1)), [&](int64_t lo, int64_t hi) {
     for (int64_t t = lo; t < hi; ++t) {
@@ -119,9 +119,9 @@ std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<HeadView<const T>
       int64_t u = t % per_src, bk = u / nkt, kt = u % nkt, j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
       T* dst = out[which].data() + u * D * kTileK;
       const HeadView<const T>& x = srcs[which];
-      const T* src = x.row(bk / Hkv, bk % Hkv, j0);
-      for (int64_t c = 0; c < nc; ++c)
-        for (int64_t dd = 0; dd < D; ++dd) dst[dd * kTileK + c] = src[c * x.sn + dd];
+      transpose_rows(x.row(bk / Hkv, bk % Hkv, j0), x.sn, nc, D, dst, kTileK, T(1));
+      if (nc < kTileK)
+        for (int64_t dd = 0; dd < D; ++dd) std::fill(dst + dd * kTileK + nc, dst + (dd + 1) * kTileK, T(0));
     }
   });
   return out;
@@ -135,12 +135,14 @@ template <class T>
 Tensor<T> scaled_copy(HeadView<const T> x, const AttnDims& d, T mul) {
   Tensor<T> out = empty<T>(Shape{d.B, d.H, d.N, d.D});
   T* dst = out.data();
-  const int64_t rows = d.B * d.H * d.N, D = d.D;
-  parallel_for(rows, std::max<int64_t>(1, elementwise_grain(out.numel()) / std::max<int64_t>(D, 1)),
+  const int64_t N = d.N, D = d.D;
+  parallel_for(d.B * d.H, std::max<int64_t>(1, elementwise_grain(out.numel()) / std::max<int64_t>(N * D, 1)),
                [&](int64_t lo, int64_t hi) {
-                 for (int64_t i = lo; i < hi; ++i) {
-                   const T* src = x.row(i / (d.H * d.N), i / d.N % d.H, i % d.N);
-                   for (int64_t dd = 0; dd < D; ++dd) dst[i * D + dd] = src[dd] * mul;
+                 for (int64_t bh = lo; bh < hi; ++bh) {
+                   const T* src = x.row(bh / d.H, bh % d.H, 0);
+                   T* o = dst + bh * N * D;
+                   for (int64_t n = 0; n < N; ++n)
+                     for (int64_t dd = 0; dd < D; ++dd) o[n * D + dd] = src[n * x.sn + dd] * mul;
                  }
                });
   return out;
