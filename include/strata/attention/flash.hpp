@@ -112,11 +112,13 @@ std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<HeadView<const T>
   int64_t nkt = ceil_div(M, kTileK), per_src = B * Hkv * nkt;
   std::vector<Tensor<T>> out;
   for (std::size_t i = 0; i < srcs.size(); ++i) out.push_back(empty<T>(Shape{per_src, D, kTileK}));
-  int64_t jobs = static_cast<int64_t>(srcs.size()) * per_src;
+  // Jobs in (tile, source) order: a thread packs the heads of the batch
+  // elements whose rows it has in cache (every pass splits them the same way).
+  const int64_t nsrc = static_cast<int64_t>(srcs.size()), jobs = nsrc * per_src;
   parallel_for(jobs, std::max<int64_t>(1, 4096 / std::max<int64_t>(D, 1)), [&](int64_t lo, int64_t hi) {
     for (int64_t t = lo; t < hi; ++t) {
-      std::size_t which = static_cast<std::size_t>(t / per_src);
-      int64_t u = t % per_src, bk = u / nkt, kt = u % nkt, j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
+      std::size_t which = static_cast<std::size_t>(t % nsrc);
+      int64_t u = t / nsrc, bk = u / nkt, kt = u % nkt, j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
       T* dst = out[which].data() + u * D * kTileK;
       const HeadView<const T>& x = srcs[which];
       transpose_rows(x.row(bk / Hkv, bk % Hkv, j0), x.sn, nc, D, dst, kTileK, T(1));
@@ -286,8 +288,9 @@ inline int64_t backward_chunks(int64_t BH, int64_t nqt) {
 }
 
 // Where the backward writes: dq [B,H,N,D], dk, dv [B,Hkv,M,D] in any
-// dense-row layout, zeroed; dsb the full [B,H,N,M] dS for a bias gradient,
-// or null.
+// dense-row layout (every element is written: no need to zero them first);
+// dsb the full [B,H,N,M] dS for a bias gradient (zeroed: masked tiles are
+// skipped), or null.
 template <class T>
 struct FlashGradViews {
   HeadView<T> dq, dk, dv;
@@ -310,10 +313,13 @@ void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T>
   };
   const int64_t tasks = BH * chunks;
   // One task per (b, h) writing its own KV head: the result is written in
-  // place. Otherwise each task has private dK, dV partials [M, D].
+  // place. Otherwise each task has private dK, dV partials [M, D]. Each task
+  // zeroes what it accumulates into, on its own thread: the lines then stay
+  // in that core's cache for the accumulation (a serial memset first would
+  // pull them all to the calling core and back).
   const bool direct = chunks == 1 && G == 1;
-  Tensor<T> pk = direct ? Tensor<T>() : zeros<T>(Shape{tasks, M, D});
-  Tensor<T> pv = direct ? Tensor<T>() : zeros<T>(Shape{tasks, M, D});
+  Tensor<T> pk = direct ? Tensor<T>() : empty<T>(Shape{tasks, M, D});
+  Tensor<T> pv = direct ? Tensor<T>() : empty<T>(Shape{tasks, M, D});
   T* dsb = out.dsb;
   std::vector<T> delta(static_cast<std::size_t>(BH * N));  // rowsum(dO ∘ O), written by the task owning the row
   parallel_for(tasks, task_grain(10 * std::min(per * kTileQ, N) * M * D), [&](int64_t lo, int64_t hi) {
@@ -324,6 +330,10 @@ void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T>
       T* dk_t = direct ? out.dk.row(b, kvh, 0) : pk.data() + t * M * D;
       T* dv_t = direct ? out.dv.row(b, kvh, 0) : pv.data() + t * M * D;
       const int64_t ldk = direct ? out.dk.sn : D, ldv = direct ? out.dv.sn : D;
+      for (int64_t j = 0; j < M; ++j) {
+        std::fill(dk_t + j * ldk, dk_t + j * ldk + D, T(0));
+        std::fill(dv_t + j * ldv, dv_t + j * ldv + D, T(0));
+      }
       for (int64_t qt = 0; qt < nqt; ++qt) {
         if (!owns(c, qt)) continue;
         for (int64_t i = qt * kTileQ; i < std::min(N, (qt + 1) * kTileQ); ++i) {
@@ -332,6 +342,7 @@ void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T>
           T sacc = 0;
           for (int64_t dd = 0; dd < D; ++dd) sacc += gr[dd] * orow[dd];
           delta[static_cast<std::size_t>(bh * N + i)] = sacc;
+          std::fill(out.dq.row(b, h, i), out.dq.row(b, h, i) + D, T(0));
         }
       }
       for (int64_t kt = 0; kt < nkt; ++kt) {
@@ -378,6 +389,8 @@ void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T>
         int64_t first = (b * d.H + kvh * G) * chunks;  // tasks of this KV head are consecutive
         T* dk = out.dk.row(b, kvh, j);
         T* dv = out.dv.row(b, kvh, j);
+        std::fill(dk, dk + D, T(0));
+        std::fill(dv, dv + D, T(0));
         for (int64_t u = 0; u < per_head; ++u) {
           const T* sk = dkp + ((first + u) * M + j) * D;
           const T* sv = dvp + ((first + u) * M + j) * D;
@@ -410,8 +423,8 @@ Tensor<T> flash_forward(const FlashArgs<T>& a, HeadView<T> out, AttentionStats* 
   return lse;
 }
 
-// The backward of both ops: adds the gradients into out (zeroed), and
-// returns the bias gradient (of the bias's shape) when want_dbias.
+// The backward of both ops: writes the gradients into out, and returns the
+// bias gradient (of the bias's shape) when want_dbias.
 template <class T>
 Tensor<T> flash_backward(FlashArgs<T> a, const Tensor<T>& bias, HeadView<const T> o, HeadView<const T> go,
                          const Tensor<T>& lse, FlashGradViews<T> out, bool want_dbias) {
@@ -450,9 +463,10 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
         Tensor<T> qc = dense_rows(sq.get(name)), kc = dense_rows(sk.get(name)), vc = dense_rows(sv.get(name));
         Tensor<T> gc = dense_rows(g);
         const AttnDims& d = plan.d;
-        Tensor<T> dq = zeros<T>(qc.shape()), dk = zeros<T>(kc.shape()), dv = zeros<T>(vc.shape()), db;
-        const bool want_db = bias.defined() && need[3];
-        if (o.numel() > 0 && d.M > 0 && d.D > 0) {
+        const bool want_db = bias.defined() && need[3], run = o.numel() > 0 && d.M > 0 && d.D > 0;
+        auto grad = [run](const Shape& s) { return run ? empty<T>(s) : zeros<T>(s); };  // the kernel writes all
+        Tensor<T> dq = grad(qc.shape()), dk = grad(kc.shape()), dv = grad(vc.shape()), db;
+        if (run) {
           FlashArgs<T> a = flash_args<T>(plan, scale, head_view<const T>(qc), head_view<const T>(kc),
                                          head_view<const T>(vc), bias);
           FlashGradViews<T> gv{head_view<T>(dq), head_view<T>(dk), head_view<T>(dv)};
@@ -491,9 +505,9 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
         const Tensor<T>& bias = sb.get(name);
         Tensor<T> x = dense_rows(sx.get(name)), gc = dense_rows(g);
         const AttnDims& d = plan.d;
-        Tensor<T> dx = zeros<T>(x.shape()), db;
-        const bool want_db = bias.defined() && need[1];
-        if (o.numel() > 0 && d.D > 0) {
+        const bool want_db = bias.defined() && need[1], run = o.numel() > 0 && d.D > 0;
+        Tensor<T> dx = run ? empty<T>(x.shape()) : zeros<T>(x.shape()), db;  // the kernel writes all of it
+        if (run) {
           FlashArgs<T> a = flash_args<T>(plan, scale, packed_head_view<const T>(x, 0, d.D),
                                          packed_head_view<const T>(x, kv0, d.D),
                                          packed_head_view<const T>(x, v0, d.D), bias);
