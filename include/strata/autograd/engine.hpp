@@ -28,8 +28,14 @@ Grads<T> AccumulateGrad<T>::apply(const Tensor<T>& g) {
   check<ShapeError>(g.shape() == leaf.shape(), "backward: gradient of shape ", g.shape(),
                     " reached a leaf of shape ", leaf.shape());
   Tensor<T> old = leaf.grad();
-  // The stored gradient never aliases a tensor of the graph: copy on first arrival.
-  if (!old.defined()) leaf.set_grad(is_grad_enabled() ? g.clone() : g.detach().clone());
+  // The stored gradient never aliases a tensor of the graph: copy on first
+  // arrival, unless nothing else can see g (this handle is its only one, it
+  // is all of its own storage and has no history): then it is stored as it
+  // is, as PyTorch steals such a gradient.
+  const bool sole = !is_grad_enabled() && !g.requires_grad() && g.impl_ptr().use_count() == 1 &&
+                    g.storage().use_count() == 1 && g.offset() == 0 && g.is_contiguous() &&
+                    g.storage()->nbytes() == static_cast<std::size_t>(g.numel()) * sizeof(T);
+  if (!old.defined()) leaf.set_grad(sole ? g : is_grad_enabled() ? g.clone() : g.detach().clone());
   else if (is_grad_enabled()) leaf.set_grad(old + g);
   else leaf.set_grad((old + g).detach());
   return {};
