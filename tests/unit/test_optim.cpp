@@ -3,9 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <memory>
+#include <utility>
 #include <strata/strata.hpp>
 
 using namespace strata;
@@ -154,6 +157,46 @@ TEST(AdamW, DecoupledWeightDecayMatchesFormula) {
   // Decoupled decay is a different rule from the L2 penalty.
   EXPECT_GT(std::abs(ref[2][0] - ref_adam(3, 0.1, 0.9, 0.999, 1e-8, 0.5, false)[2][0]), 1e-3);
   expect_matches(opt, w, ref, 1e-14);
+}
+
+// Long enough for the vectorized update (and its unaligned head and tail) in
+// every weight-decay mode; the 3-element tests above run its scalar path only.
+template <class T>
+void expect_long_adam_matches_formula(double wd, bool decoupled, double tol) {
+  const int64_t n = 1000 + 37;
+  const double lr = 0.05, b1 = 0.8, b2 = 0.95, eps = 1e-6;
+  Generator gen(11);
+  Tensor<T> w = randn<T>({n}, gen).requires_grad_();
+  std::unique_ptr<optim::Optimizer<T>> opt;
+  if (decoupled) opt = std::make_unique<optim::AdamW<T>>(std::vector{w}, optim::AdamWOptions{lr, b1, b2, eps, wd});
+  else opt = std::make_unique<optim::Adam<T>>(std::vector{w}, optim::AdamOptions{lr, b1, b2, eps, wd});
+  std::vector<double> rw, m(static_cast<std::size_t>(n), 0.0), v(static_cast<std::size_t>(n), 0.0);
+  for (T x : w.to_vector()) rw.push_back(static_cast<double>(x));
+  for (int t = 1; t <= 3; ++t) {
+    Tensor<T> g = randn<T>({n}, gen);
+    w.set_grad(g);
+    opt->step();
+    std::vector<T> gv = g.to_vector();
+    for (std::size_t i = 0; i < rw.size(); ++i) {
+      double gi = static_cast<double>(gv[i]);
+      if (decoupled) rw[i] *= 1.0 - lr * wd;
+      else gi += wd * rw[i];
+      m[i] = b1 * m[i] + (1.0 - b1) * gi;
+      v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+      rw[i] -= lr * (m[i] / (1.0 - std::pow(b1, t))) / (std::sqrt(v[i] / (1.0 - std::pow(b2, t))) + eps);
+    }
+    std::vector<T> got = w.to_vector();
+    double worst = 0;
+    for (std::size_t i = 0; i < rw.size(); ++i) worst = std::max(worst, std::fabs(static_cast<double>(got[i]) - rw[i]));
+    EXPECT_LE(worst, tol) << "step " << t << ", weight decay " << wd << (decoupled ? " (AdamW)" : " (Adam)");
+  }
+}
+
+TEST(Adam, LongVectorsMatchFormulaInEveryDecayMode) {
+  for (auto [wd, decoupled] : {std::pair{0.0, false}, std::pair{0.3, false}, std::pair{0.3, true}}) {
+    expect_long_adam_matches_formula<double>(wd, decoupled, 1e-13);
+    expect_long_adam_matches_formula<float>(wd, decoupled, 2e-6);
+  }
 }
 
 TEST(AdamW, DefaultsArePyTorchs) {
