@@ -1,7 +1,8 @@
 // Finite-difference gradient checks (first and second order, in double) for
 // every differentiable op of ops/elementwise, activation, reduce, shape, join
-// and index, with broadcast and non-contiguous inputs; and check_rejects for
-// bad inputs. Table-driven: one TEST per table keeps compile time down.
+// and index, and for the fused linear, with broadcast and non-contiguous
+// inputs; and check_rejects for bad inputs. Table-driven: one TEST per table
+// keeps compile time down.
 #include <gtest/gtest.h>
 
 #include <string>
@@ -246,6 +247,34 @@ TEST(Gradcheck, JoinAndIndex) {
        {randn({2, 3}), randn({2, 4})}},
       {"scatter_add axis 0 src larger", [g0](const In& x) { return scatter_add(x[0] * x[0], 0, g0, x[1]); },
        {randn({2, 3}), randn_t(4, 4)}, 1},
+  };
+  run(cases);
+}
+
+// ------------------------------------------------------------------ linear
+
+// The fused linear (one node, bias written under the GEMM): x of rank 1 to 3,
+// with and without bias, and inputs GEMM reads in place (a transposed x or w)
+// or copies (strided columns).
+TEST(Gradcheck, Linear) {
+  using namespace strata;
+  auto lin = [](const In& x) { return linear(x[0], x[1], x[2]); };
+  auto lin_nb = [](const In& x) { return linear(x[0], x[1]); };
+  auto tanh_lin = [](const In& x) { return tanh(linear(x[0], x[1], x[2])); };
+  std::vector<Case> cases = {
+      {"1-D x, bias", lin, {randn({4}), randn({3, 4}), randn({3})}},
+      {"1-D x, no bias", lin_nb, {randn({4}), randn({3, 4})}},
+      {"2-D x, bias", lin, {randn({5, 4}), randn({3, 4}), randn({3})}},
+      {"2-D x, no bias", lin_nb, {randn({5, 4}), randn({3, 4})}},
+      {"3-D x, bias", tanh_lin, {randn({2, 3, 4}), randn({5, 4}), randn({5})}},
+      {"3-D x, no bias", lin_nb, {randn({2, 3, 4}), randn({5, 4})}},
+      {"2-D x transposed", lin, {randn_t(5, 4), randn({3, 4}), randn({3})}, 0},
+      {"3-D x permuted", tanh_lin, {randn({4, 2, 3}).permute({1, 2, 0}), randn({2, 4}), randn({2})}, 0},
+      {"3-D x strided columns", lin, {every_other_column(randn({2, 3, 8})), randn({3, 4}), randn({3})}, 0},
+      {"1-D x strided", lin_nb, {every_other_column(randn({8})), randn({3, 4})}, 0},
+      {"w transposed", tanh_lin, {randn({2, 3, 4}), randn_t(5, 4), randn({5})}, 1},
+      {"w strided, bias strided", lin, {randn({3, 4}), every_other_column(randn({2, 8})), every_other_column(randn({4}))},
+       1},
   };
   run(cases);
 }

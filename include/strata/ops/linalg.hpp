@@ -13,6 +13,7 @@
 #include "elementwise.hpp"
 #include "gemm.hpp"
 #include "reduce.hpp"
+#include "shape.hpp"
 
 namespace strata {
 
@@ -151,7 +152,50 @@ Tensor<T> bmm(const Tensor<T>& a, const Tensor<T>& b) {
   return detail::matmul_nd(a, b);
 }
 
-// x: [..., in], w: [out, in], b: [out] or undefined -> [..., out] = x·wᵀ + b
+namespace detail {
+
+// The forward kernel of linear: x viewed as [rows, in] (a copy only when no
+// matrix view exists), y[rows, out] = x·wᵀ + b. The bias is written into
+// every row of y first and GEMM adds the product to it (beta = 1): no second
+// pass over y and no broadcast add.
+template <class T>
+Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shape& y_shape, int64_t rows) {
+  const int64_t in = w.shape()[1], out = w.shape()[0];
+  MatrixLayout lx;
+  Strides sx;
+  if (view_strides(x.shape(), x.strides(), Shape{rows, in}, sx)) lx = matrix_layout(rows, in, sx[0], sx[1]);
+  if (!lx.ok) {
+    x = copy_contiguous(x);
+    lx = {true, false, std::max<int64_t>(in, 1)};
+  }
+  MatrixLayout lw = matrix_layout(out, in, w.strides()[0], w.strides()[1]);
+  if (!lw.ok) {
+    w = copy_contiguous(w);
+    lw = {true, false, std::max<int64_t>(in, 1)};
+  }
+  Tensor<T> y(y_shape);
+  if (y.numel() == 0) return y;
+  T* py = y.data();
+  if (b.defined()) {
+    const T* pb = b.data();
+    const int64_t bs = b.strides()[0];
+    parallel_for(rows, std::max<int64_t>(1, elementwise_grain(rows * out) / out), [&](int64_t lo, int64_t hi) {
+      for (int64_t r = lo; r < hi; ++r)
+        for (int64_t j = 0; j < out; ++j) py[r * out + j] = pb[j * bs];
+    });
+  }
+  // op(B) = wᵀ: w stored row-major [out, in] is B transposed; stored
+  // column-major it is wᵀ row-major.
+  gemm<T>(lx.trans, !lw.trans, rows, out, in, T(1), x.data(), lx.ld, w.data(), lw.ld, b.defined() ? T(1) : T(0), py,
+          out);
+  return y;
+}
+
+}  // namespace detail
+
+// x: [..., in], w: [out, in], b: [out] or undefined -> [..., out] = x·wᵀ + b,
+// one node. Backward, from differentiable ops (double backward): with x and
+// g seen as [rows, in] and [rows, out], dx = g·w, dw = gᵀ·x, db = Σ_rows g.
 template <class T>
 Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Tensor<T>()) {
   profiler::Scope scope("linear");
@@ -161,15 +205,31 @@ Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Te
   if (b.defined())
     check<ShapeError>(b.ndim() == 1 && b.shape()[0] == w.shape()[0], "linear: bias must be [", w.shape()[0],
                       "] for weight ", w.shape(), ", got ", b.shape());
-  Tensor<T> y;
-  if (x.ndim() == 2) {
-    y = detail::matmul_nd(x, w.t());
-  } else {
-    std::vector<int64_t> s = x.shape().vec();
-    s.back() = w.shape()[0];
-    y = detail::matmul_nd(x.reshape({-1, w.shape()[1]}), w.t()).reshape(s);
-  }
-  return b.defined() ? add(y, b) : y;
+  const int64_t in = w.shape()[1], out = w.shape()[0];
+  int64_t rows = 1;
+  for (int d = 0; d + 1 < x.ndim(); ++d) rows *= x.shape()[d];
+  Shape y_shape = x.shape();
+  y_shape[y_shape.ndim() - 1] = out;
+  Tensor<T> y = detail::linear_kernel(x, w, b, y_shape, rows);
+  return autograd::record<T>(
+      "linear", y, {x, w, b},
+      [sx = autograd::SavedTensor<T>(x), sw = autograd::SavedTensor<T>(w), rows, in, out](const Tensor<T>& g,
+                                                                                          autograd::Needs need) {
+        const Tensor<T>& x = sx.get("linear");
+        const Tensor<T>& w = sw.get("linear");
+        auto as_matrix = [](const Tensor<T>& t, int64_t r, int64_t c) {
+          return t.ndim() == 2 ? t : t.reshape({r, c});
+        };
+        Tensor<T> g2 = as_matrix(g, rows, out);
+        autograd::Grads<T> grads(3);
+        if (need[0]) {
+          grads[0] = detail::matmul_nd(g2, w);
+          if (x.ndim() != 2) grads[0] = grads[0].reshape(x.shape().vec());
+        }
+        if (need[1]) grads[1] = detail::matmul_nd(g2.t(), as_matrix(x, rows, in));
+        if (need[2]) grads[2] = sum(g2, 0);
+        return grads;
+      });
 }
 
 }  // namespace strata
