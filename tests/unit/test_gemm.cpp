@@ -176,6 +176,8 @@ TEST_P(GemmTrans, LargerShapesWithEdges) {
   run_and_check({ta, tb, 45, 600, 120}, 13);  // column split
   run_and_check({ta, tb, 30, 1100, 24}, 15);  // one task, three column blocks
   run_and_check({ta, tb, 600, 37, 41}, 14);
+  run_and_check({ta, tb, 40, 30, 2100, 0.5f, -1.0f, 5}, 16);  // deep and narrow: split along K
+  run_and_check({ta, tb, 131, 70, 1500}, 17);                 // K split into parts of several K blocks
 }
 
 TEST_P(GemmTrans, AlphaBetaAndPaddedLeadingDimensions) {
@@ -228,8 +230,11 @@ TEST(Gemm, DoubleRunsTheSameContract) {
 
 TEST(Gemm, OneAndTwoThreadsAreBitwiseIdentical) {
   if (omp_get_num_procs() < 2) GTEST_SKIP() << "needs 2 processors to run 2 threads";
-  // A row split, a column split, and a row split with three K blocks.
-  const Case cases[] = {{false, false, 200, 150, 450}, {true, true, 40, 1000, 100}, {false, true, 150, 120, 800}};
+  // A row split, a column split, a row split with three K blocks, and a K split.
+  const Case cases[] = {{false, false, 200, 150, 450},
+                        {true, true, 40, 1000, 100},
+                        {false, true, 150, 120, 800},
+                        {true, false, 128, 96, 2048, 1.0f, 1.0f}};
   for (const Case& c : cases) {
     ASSERT_GE(task_count(c.m, c.n, c.k), 2) << describe(c) << " is not split, so the test proves nothing";
     Problem p = make_problem(c, 51);

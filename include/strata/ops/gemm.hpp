@@ -126,7 +126,7 @@ class PackBuffer {
 };
 
 struct PackBuffers {
-  PackBuffer a, b;
+  PackBuffer a, b, c;  // c: a K part's product (split_k)
 };
 inline PackBuffers& pack_buffers() {
   thread_local PackBuffers buffers;
@@ -195,9 +195,50 @@ inline void scale(int64_t m, int64_t n, float beta, float* c, int64_t ldc) {
     for (int64_t j = 0; j < n; ++j) c[i * ldc + j] = beta == 0.0f ? 0.0f : beta * c[i * ldc + j];
 }
 
+// Products much deeper than wide, C at most one task's block (a linear
+// layer's weight gradient gᵀ·x: k = the batch's rows, m, n = features), are
+// cut along K instead of M or N: each task then reads half of A and of B
+// (the rows its core produced in the forward, every pass splitting rows the
+// same way) instead of all of one of them. The cut depends on the shape only.
+inline bool split_k(int64_t m, int64_t n, int64_t k) {
+  constexpr int64_t kSplitWork = int64_t{1} << 21;
+  return m <= Isa::kMC && n <= Isa::kNC && k >= 4 * std::max(m, n) && m * n * k >= kSplitWork;
+}
+
+// C = alpha·op(A)·op(B) + beta·C as two K parts: the first into C, the
+// second into a scratch product added to C afterwards, so the sum is taken
+// in the same order whatever the thread count.
+inline void gemm_split_k(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
+                         int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+  const int64_t k0 = gemm_round_up(gemm_ceil_div(k, 2), kLanes);
+  const float* a1 = trans_a ? a + k0 * lda : a + k0;  // op(A) columns k0.., op(B) rows k0..
+  const float* b1 = trans_b ? b + k0 : b + k0 * ldb;
+  float* upper = nullptr;  // the second part's product [m, n], in the buffer of the thread that made it
+  std::atomic<bool> failed{false};
+  parallel_for(2, 1, [&](int64_t lo, int64_t hi) {
+    for (int64_t t = lo; t < hi; ++t) {
+      bool ok;
+      if (t == 0) {
+        ok = task(trans_a, trans_b, m, n, k0, alpha, a, lda, b, ldb, beta, c, ldc);
+      } else {
+        float* p = pack_buffers().c.get(m * n);
+        ok = p && task(trans_a, trans_b, m, n, k - k0, alpha, a1, lda, b1, ldb, 0.0f, p, n);
+        upper = p;
+      }
+      if (!ok) failed.store(true, std::memory_order_relaxed);
+    }
+  });
+  if (failed.load()) throw std::bad_alloc();
+  parallel_for(m, std::max<int64_t>(1, 16384 / n), [&](int64_t lo, int64_t hi) {
+    for (int64_t i = lo; i < hi; ++i)
+      for (int64_t j = 0; j < n; ++j) c[i * ldc + j] += upper[i * n + j];
+  });
+}
+
 inline void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
                  int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
   if (k == 0 || alpha == 0.0f) return scale(m, n, beta, c, ldc);
+  if (split_k(m, n, k)) return gemm_split_k(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
   GemmBlocks bl = blocks(m, n, k);
   int64_t mb = gemm_ceil_div(m, bl.bm), nb = gemm_ceil_div(n, bl.bn);
   std::atomic<bool> failed{false};
@@ -223,7 +264,10 @@ template <class T>
 GemmBlocks gemm_blocks(int64_t m, int64_t n, int64_t k) {
 #if defined(STRATA_GEMM_PACKED_F32)
   if constexpr (std::is_same_v<T, float>)
-    if (gemm_f32::use_packed(m, n)) return gemm_f32::blocks(m, n, k);
+    if (gemm_f32::use_packed(m, n)) {
+      if (gemm_f32::split_k(m, n, k)) return {m, gemm_ceil_div(n, 2)};  // two tasks, as two blocks would be
+      return gemm_f32::blocks(m, n, k);
+    }
 #endif
   return eigen_gemm_blocks(m, n, k);
 }
