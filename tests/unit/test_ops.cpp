@@ -271,6 +271,16 @@ TEST(Reduce, SumMeanVarMaxMinLogsumexpOverAxisSets) {
   EXPECT_DOUBLE_EQ(strata::var(y).item(), 5.0 / 3.0);
 }
 
+TEST(Reduce, SumOfAnEmptyTensorIsZeros) {
+  strata::Tensor<float> x = strata::zeros<float>({0, 3});
+  EXPECT_EQ(strata::sum(x).item(), 0.0f);  // once a division by the empty axis
+  strata::Tensor<float> s0 = strata::sum(x, 0), s1 = strata::sum(x, 1);
+  EXPECT_EQ(s0.shape(), strata::Shape({3}));
+  EXPECT_EQ(s0.to_vector(), std::vector<float>(3, 0.0f));
+  EXPECT_EQ(s1.shape(), strata::Shape({0}));
+  EXPECT_EQ(strata::sum(strata::zeros<float>({2, 0, 4}), std::vector<int64_t>{0, 2}).to_vector(), std::vector<float>{});
+}
+
 TEST(Reduce, LogsumexpStaysFiniteForLargeValues) {
   D x = t({1000, 1000, -1000, 1e4, 1e4 - 1, -1e4}, {2, 3});
   D r = strata::logsumexp(x, 1);

@@ -32,7 +32,7 @@ void for_each_run(const Shape& shape, const std::array<Strides, N>& st, int64_t 
     return;
   }
   int64_t last = shape[nd - 1];
-  if (last == 0) return;
+  if (last == 0 || begin >= end) return;  // an empty range of a shape with a 0 elsewhere must not divide by it
   for (std::size_t k = 0; k < N; ++k) inner[k] = st[k][nd - 1];
   // multi-index of `begin`
   std::array<int64_t, kMaxDims> idx{};
