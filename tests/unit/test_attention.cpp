@@ -9,7 +9,10 @@
 #include <string>
 #include <vector>
 
+#include "attention_test_helpers.hpp"
+
 using namespace strata;
+using namespace attention_test;
 
 namespace {
 
@@ -32,31 +35,6 @@ Result run(AttentionImpl impl, const Tensor<float>& q, const Tensor<float>& k, c
   r.dv = vl.grad();
   if (opt.bias.defined()) r.dbias = opt.bias.grad();
   return r;
-}
-
-double max_abs_diff(const Tensor<float>& a, const Tensor<float>& b) {
-  EXPECT_EQ(a.shape(), b.shape());
-  std::vector<float> x = a.to_vector(), y = b.to_vector();
-  double m = 0;
-  for (std::size_t i = 0; i < x.size(); ++i) m = std::max(m, std::abs(static_cast<double>(x[i]) - y[i]));
-  return m;
-}
-double max_abs(const Tensor<float>& a) {
-  double m = 0;
-  for (float x : a.to_vector()) m = std::max(m, std::abs(static_cast<double>(x)));
-  return m;
-}
-
-void expect_close(const Tensor<float>& a, const Tensor<float>& b, const std::string& what) {
-  ASSERT_TRUE(a.defined()) << what;
-  ASSERT_TRUE(b.defined()) << what;
-  double tol = 2e-5 + 2e-4 * max_abs(b);
-  EXPECT_LE(max_abs_diff(a, b), tol) << what;
-}
-
-bool bitwise_equal(const Tensor<float>& a, const Tensor<float>& b) {
-  std::vector<float> x = a.to_vector(), y = b.to_vector();
-  return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0;
 }
 
 struct Case {

@@ -10,7 +10,10 @@
 #include <string>
 #include <vector>
 
+#include "attention_test_helpers.hpp"
+
 using namespace strata;
+using namespace attention_test;
 
 namespace {
 
@@ -53,22 +56,6 @@ Result run(bool packed, const Tensor<float>& qkv, const Packed<float>& s, Attent
   r.dqkv = x.grad();
   if (opt.bias.defined()) r.dbias = opt.bias.grad();
   return r;
-}
-
-double max_abs(const Tensor<float>& a) {
-  double m = 0;
-  for (float x : a.to_vector()) m = std::max(m, std::abs(static_cast<double>(x)));
-  return m;
-}
-
-void expect_close(const Tensor<float>& a, const Tensor<float>& b, const std::string& what) {
-  ASSERT_TRUE(a.defined()) << what;
-  ASSERT_TRUE(b.defined()) << what;
-  ASSERT_EQ(a.shape(), b.shape()) << what;
-  std::vector<float> x = a.to_vector(), y = b.to_vector();
-  double diff = 0;
-  for (std::size_t i = 0; i < x.size(); ++i) diff = std::max(diff, std::abs(static_cast<double>(x[i]) - y[i]));
-  EXPECT_LE(diff, 2e-5 + 2e-4 * max_abs(b)) << what;
 }
 
 void compare(const std::string& name, const Packed<float>& s, const AttentionOptions<float>& opt, Generator& gen) {
@@ -193,10 +180,6 @@ TEST(AttentionPacked, ThreadCountDoesNotChangeABit) {
   set_num_threads(2);
   Result two = run(true, qkv, s, o, g);
   set_num_threads(before);
-  auto same = [](const Tensor<float>& a, const Tensor<float>& b) {
-    std::vector<float> x = a.to_vector(), y = b.to_vector();
-    return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0;
-  };
-  EXPECT_TRUE(same(one.out, two.out));
-  EXPECT_TRUE(same(one.dqkv, two.dqkv));
+  EXPECT_TRUE(bitwise_equal(one.out, two.out));
+  EXPECT_TRUE(bitwise_equal(one.dqkv, two.dqkv));
 }

@@ -5,16 +5,17 @@
 // over key tiles of kTileK columns: running row max m, row sum l and the
 // unnormalized output; the [N,M] scores never exist. It saves the log-sum-exp
 // L = m + log l per row, O(N) memory. Both passes work in base 2 (log2(e) is
-// folded into the packed keys and the bias, and exp2 is cheaper than exp);
+// folded into the scaled queries and the bias, and exp2 is cheaper than exp);
 // the probabilities are the same.
 //
 // Backward: recomputes P = exp(S - L) tile by tile, with
 // dS = P ∘ (dP - rowsum(dO ∘ O)), dQ += dS·K, dK += dSᵀ·Q, dV += Pᵀ·dO.
 // Work is cut into tasks (batch, head, chunk of query tiles), the chunk count
 // depending on the shape only. A task owns its rows of dQ and accumulates dK,
-// dV into its private partial buffers, which are then summed in a fixed order
-// (chunks, then the query heads of a KV head): results are bitwise the same
-// for any thread count.
+// dV into its KV head's rows (when it is the head's only task) or into
+// private partial buffers, which are then summed in a fixed order (chunks,
+// then the query heads of a KV head): results are bitwise the same for any
+// thread count.
 //
 // Tiles that a mask removes entirely (causal, key padding, group) are skipped
 // in both passes; AttentionStats counts them for the forward.
@@ -102,31 +103,15 @@ HeadView<P> packed_head_view(const Tensor<T>& x, int64_t first, int64_t D) {
   return {x.data() + first, x.strides()[0], D, x.strides()[1]};
 }
 
-// Xᵀ of every (batch, KV head) of each source X [B, Hkv, M, D] cut into key
-// tiles, each a zero-padded [D, kTileK] block: the backward's B operand of
-// S = Q·Kᵀ and dP = dO·Vᵀ at full vector width. All sources in one parallel
-// region. Tensors (not std::vector) so memory_stats() sees them.
+// Keys j0.. (nc <= kTileK of them) of x [.., M, D], row stride ldx, as a
+// [D, kTileK] block, zero past nc: the backward's B operand of S = Q·Kᵀ
+// and dP = dO·Vᵀ at full vector width. Each task packs the tile it is
+// about to use, so the block is made in, and read from, that core's L1.
 template <class T>
-std::vector<Tensor<T>> pack_transposed_tiles(const std::vector<HeadView<const T>>& srcs, int64_t B, int64_t Hkv,
-                                             int64_t M, int64_t D) {
-  int64_t nkt = ceil_div(M, kTileK), per_src = B * Hkv * nkt;
-  std::vector<Tensor<T>> out;
-  for (std::size_t i = 0; i < srcs.size(); ++i) out.push_back(empty<T>(Shape{per_src, D, kTileK}));
-  // Jobs in (tile, source) order: a thread packs the heads of the batch
-  // elements whose rows it has in cache (every pass splits them the same way).
-  const int64_t nsrc = static_cast<int64_t>(srcs.size()), jobs = nsrc * per_src;
-  parallel_for(jobs, std::max<int64_t>(1, 4096 / std::max<int64_t>(D, 1)), [&](int64_t lo, int64_t hi) {
-    for (int64_t t = lo; t < hi; ++t) {
-      std::size_t which = static_cast<std::size_t>(t % nsrc);
-      int64_t u = t / nsrc, bk = u / nkt, kt = u % nkt, j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
-      T* dst = out[which].data() + u * D * kTileK;
-      const HeadView<const T>& x = srcs[which];
-      transpose_rows(x.row(bk / Hkv, bk % Hkv, j0), x.sn, nc, D, dst, kTileK, T(1));
-      if (nc < kTileK)
-        for (int64_t dd = 0; dd < D; ++dd) std::fill(dst + dd * kTileK + nc, dst + (dd + 1) * kTileK, T(0));
-    }
-  });
-  return out;
+void pack_key_tile(const T* x, int64_t ldx, int64_t nc, int64_t D, T* dst) {
+  transpose_rows(x, ldx, nc, D, dst, kTileK, T(1));
+  if (nc < kTileK)
+    for (int64_t dd = 0; dd < D; ++dd) std::fill(dst + dd * kTileK + nc, dst + (dd + 1) * kTileK, T(0));
 }
 
 // mul·X as a contiguous [B, H, N, D]: the backward's query operand for the
@@ -161,7 +146,6 @@ struct FlashArgs {
   HeadView<const T> q;       // [B,H,N,D]
   HeadView<const T> k;       // [B,Hkv,M,D]
   HeadView<const T> v;
-  const T* kt = nullptr;     // backward: packed Kᵀ tiles
   const T* qs = nullptr;     // backward: scale·log2(e)·Q [B,H,N,D]
   const T* bias = nullptr;   // null when there is none
   Strides bias_st;
@@ -299,8 +283,8 @@ struct FlashGradViews {
 
 // o, go: [B,H,N,D] (any dense-row layout), lse [B,H,N].
 template <class T>
-void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T> o, HeadView<const T> go,
-                           const T* lse, const FlashGradViews<T>& out) {
+void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<const T> go, const T* lse,
+                           const FlashGradViews<T>& out) {
   const AttnDims& d = a.plan->d;
   const int64_t D = d.D, N = d.N, M = d.M, G = d.group(), BH = d.B * d.H;
   const int64_t nqt = ceil_div(N, kTileQ), nkt = ceil_div(M, kTileK);
@@ -325,8 +309,10 @@ void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T>
   parallel_for(tasks, task_grain(10 * std::min(per * kTileQ, N) * M * D), [&](int64_t lo, int64_t hi) {
     T* p = thread_scratch<T>(0, static_cast<std::size_t>(kTileQ * kTileK));
     T* dp = thread_scratch<T>(1, static_cast<std::size_t>(kTileQ * kTileK));
+    T* kt_tile = thread_scratch<T>(2, static_cast<std::size_t>(D * kTileK));  // [D][key]
+    T* vt_tile = thread_scratch<T>(3, static_cast<std::size_t>(D * kTileK));
     for (int64_t t = lo; t < hi; ++t) {
-      int64_t bh = t / chunks, c = t % chunks, b = bh / d.H, h = bh % d.H, kvh = h / G, bk = b * d.Hkv + kvh;
+      int64_t bh = t / chunks, c = t % chunks, b = bh / d.H, h = bh % d.H, kvh = h / G;
       T* dk_t = direct ? out.dk.row(b, kvh, 0) : pk.data() + t * M * D;
       T* dv_t = direct ? out.dv.row(b, kvh, 0) : pv.data() + t * M * D;
       const int64_t ldk = direct ? out.dk.sn : D, ldv = direct ? out.dv.sn : D;
@@ -348,17 +334,22 @@ void flash_backward_kernel(const FlashArgs<T>& a, const T* vt, HeadView<const T>
       for (int64_t kt = 0; kt < nkt; ++kt) {
         int64_t j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
         const T* k_tile = a.k.row(b, kvh, j0);
+        bool packed = false;
         for (int64_t qt = 0; qt < nqt; ++qt) {
           if (!owns(c, qt)) continue;
           int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
           TileKind kind = a.plan->classify(b, i0, i0 + nr, j0, j0 + nc);
           if (kind == TileKind::skip) continue;
           const T* go_tile = go.row(b, h, i0);
-          gemm_tile(nr, kTileK, D, a.qs + (bh * N + i0) * D, D, a.kt + (bk * nkt + kt) * D * kTileK, kTileK, p, kTileK,
-                    false);
+          if (!packed) {  // the first query tile that reads this key tile
+            pack_key_tile(k_tile, a.k.sn, nc, D, kt_tile);
+            pack_key_tile(a.v.row(b, kvh, j0), a.v.sn, nc, D, vt_tile);
+            packed = true;
+          }
+          gemm_tile(nr, kTileK, D, a.qs + (bh * N + i0) * D, D, kt_tile, kTileK, p, kTileK, false);
           finish_scores(a, kind, b, h, i0, nr, j0, nc, p, kTileK, 1, true);
           for (int64_t rr = 0; rr < nr; ++rr) exp2_shift(p + rr * kTileK, kTileK, lse[bh * N + i0 + rr]);
-          gemm_tile(nr, kTileK, D, go_tile, go.sn, vt + (bk * nkt + kt) * D * kTileK, kTileK, dp, kTileK, false);
+          gemm_tile(nr, kTileK, D, go_tile, go.sn, vt_tile, kTileK, dp, kTileK, false);
           gemm_tile_tn(nc, D, nr, p, kTileK, go_tile, go.sn, dv_t + j0 * ldv, ldv, true);  // dV += Pᵀ·dO
           // dS = P ∘ (dP - delta), the gradient of the scaled, biased scores
           // (saved for dbias), then times the softmax scale, in one pass.
@@ -429,13 +420,11 @@ template <class T>
 Tensor<T> flash_backward(FlashArgs<T> a, const Tensor<T>& bias, HeadView<const T> o, HeadView<const T> go,
                          const Tensor<T>& lse, FlashGradViews<T> out, bool want_dbias) {
   const AttnDims& d = a.plan->d;
-  std::vector<Tensor<T>> packed = pack_transposed_tiles<T>({a.k, a.v}, d.B, d.Hkv, d.M, d.D);
-  a.kt = packed[0].data();
   Tensor<T> qs = scaled_copy(a.q, d, a.score_mul);
   a.qs = qs.data();
   Tensor<T> ds = want_dbias ? zeros<T>(Shape{d.B, d.H, d.N, d.M}) : Tensor<T>();
   out.dsb = want_dbias ? ds.data() : nullptr;
-  flash_backward_kernel(a, packed[1].data(), o, go, lse.data(), out);
+  flash_backward_kernel(a, o, go, lse.data(), out);
   return want_dbias ? sum_to(ds, bias.shape()) : Tensor<T>();
 }
 

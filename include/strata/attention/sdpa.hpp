@@ -6,7 +6,10 @@
 // key padding, group and boolean masks, additive bias, GQA, any head size D)
 // in O(N) extra memory (the full [B,H,N,M] dS only when a bias needs a
 // gradient). Choose reference explicitly for double backward: flash's
-// backward is a raw kernel, so create_graph through it raises.
+// backward is a raw kernel, so create_graph through it raises. Flash reads
+// q, k, v in place whatever their strides, as long as each row of D
+// features is dense (the [B,H,N,D] transposes of [B,N,H,D] projections are);
+// other layouts are copied first.
 #include "../core/profiler.hpp"
 #include "../ops/join.hpp"
 #include "flash.hpp"

@@ -1,7 +1,9 @@
 #pragma once
 // nn::MultiHeadAttention over strata::scaled_dot_product_attention, with
 // grouped-query attention (num_kv_heads), optional QK-norm, and a KV cache
-// for incremental decoding.
+// for incremental decoding. Self-attention without QK-norm or a cache goes
+// through scaled_dot_product_attention_packed on the fused qkv projection:
+// no head split, no head merge, one gradient for the projection.
 //
 // Parameter names follow timm's Attention (as used by ViT and DiT), so those
 // checkpoints map one to one:
