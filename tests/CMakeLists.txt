@@ -116,7 +116,7 @@ find_package(PNG QUIET)
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp,unit/test_profiler.cpp"
   "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
-  "test_ops|unit,simd|unit/test_ops.cpp,unit/test_vec_math.cpp,unit/test_nn_ops.cpp"
+  "test_ops|unit,simd|unit/test_ops.cpp,unit/test_vec_math.cpp,unit/test_nn_ops.cpp,unit/test_linear.cpp"
   "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp,unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
   "test_nn_layers|gradcheck|unit/test_nn_layers.cpp,unit/test_nn_blocks.cpp"
