@@ -140,11 +140,6 @@ auto with_threads(int n, F f) {
   return r;
 }
 
-int64_t task_count(int64_t m, int64_t n, int64_t k) {
-  auto bl = strata::detail::gemm_blocks<float>(m, n, k);
-  return ((m + bl.bm - 1) / bl.bm) * ((n + bl.bn - 1) / bl.bn);
-}
-
 class GemmTrans : public ::testing::TestWithParam<std::pair<bool, bool>> {};
 
 }  // namespace
@@ -236,7 +231,7 @@ TEST(Gemm, OneAndTwoThreadsAreBitwiseIdentical) {
                         {false, true, 150, 120, 800},
                         {true, false, 128, 96, 2048, 1.0f, 1.0f}};
   for (const Case& c : cases) {
-    ASSERT_GE(task_count(c.m, c.n, c.k), 2) << describe(c) << " is not split, so the test proves nothing";
+    ASSERT_GE(strata::detail::gemm_tasks<float>(c.m, c.n, c.k), 2) << describe(c) << " is not split, so the test proves nothing";
     Problem p = make_problem(c, 51);
     Stored one = with_threads(1, [&] { return run(p); });
     Stored two = with_threads(2, [&] { return run(p); });
@@ -336,7 +331,7 @@ TEST(GemmThroughTensors, BatchedSmallProductsAreBitwiseIdenticalAcrossThreads) {
   strata::Generator g(9);
   // Each product is too small to split: the batch is spread over the threads.
   auto a = strata::randn<float>({16, 48, 40}, g), b = strata::randn<float>({16, 40, 56}, g);
-  ASSERT_EQ(task_count(48, 56, 40), 1);
+  ASSERT_EQ(strata::detail::gemm_tasks<float>(48, 56, 40), 1);
   auto one = with_threads(1, [&] { return strata::bmm(a, b); });
   auto two = with_threads(2, [&] { return strata::bmm(a, b); });
   auto x = one.to_vector(), y = two.to_vector();

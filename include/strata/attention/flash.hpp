@@ -28,6 +28,7 @@
 // single gradient for it (FlashAttention's qkv-packed form): no split, no
 // head merge, no scattered slice gradients.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -96,11 +97,18 @@ HeadView<P> head_view(const Tensor<T>& x) {
   return {x.data(), x.strides()[0], x.strides()[1], x.strides()[2]};
 }
 
-// x: [B, N, W] with dense rows, holding `heads` heads of D features from
-// feature `first` on: the [B, heads, N, D] view of them.
+// x: [B, N, W] with dense rows, holding heads of D features from feature
+// `first` on: the [B, heads, N, D] view of them.
 template <class P, class T>
 HeadView<P> packed_head_view(const Tensor<T>& x, int64_t first, int64_t D) {
   return {x.data() + first, x.strides()[0], D, x.strides()[1]};
+}
+
+// The query, key and value heads of a packed x [B, N, (H + 2·Hkv)·D].
+template <class P, class T>
+std::array<HeadView<P>, 3> packed_qkv_views(const Tensor<T>& x, const AttnDims& d) {
+  return {packed_head_view<P>(x, 0, d.D), packed_head_view<P>(x, d.H * d.D, d.D),
+          packed_head_view<P>(x, (d.H + d.Hkv) * d.D, d.D)};
 }
 
 // Keys j0.. (nc <= kTileK of them) of x [.., M, D], row stride ldx, as a
@@ -478,18 +486,15 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
                                  double scale, AttentionStats* stats) {
   profiler::Scope scope("attention_flash");
   const AttnDims& d = plan.d;
-  const int64_t kv0 = d.H * d.D, v0 = (d.H + d.Hkv) * d.D;
   Tensor<T> x = dense_rows(qkv);
   Tensor<T> out(Shape{d.B, d.N, d.H * d.D});
-  FlashArgs<T> a = flash_args<T>(plan, scale, packed_head_view<const T>(x, 0, d.D),
-                                 packed_head_view<const T>(x, kv0, d.D), packed_head_view<const T>(x, v0, d.D),
-                                 opt.bias);
-  Tensor<T> lse = flash_forward(a, packed_head_view<T>(out, 0, d.D), stats);
+  auto [q, k, v] = packed_qkv_views<const T>(x, d);
+  Tensor<T> lse = flash_forward(flash_args<T>(plan, scale, q, k, v, opt.bias), packed_head_view<T>(out, 0, d.D), stats);
   Tensor<T> bias = opt.bias;
   return autograd::record<T>(
       "scaled_dot_product_attention(flash, packed)", out, {qkv, bias},
-      [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan, scale,
-       kv0, v0](const Tensor<T>& g, autograd::Needs need) {
+      [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan,
+       scale](const Tensor<T>& g, autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash, packed)";
         const Tensor<T>& bias = sb.get(name);
         Tensor<T> x = dense_rows(sx.get(name)), gc = dense_rows(g);
@@ -497,13 +502,10 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
         const bool want_db = bias.defined() && need[1], run = o.numel() > 0 && d.D > 0;
         Tensor<T> dx = run ? empty<T>(x.shape()) : zeros<T>(x.shape()), db;  // the kernel writes all of it
         if (run) {
-          FlashArgs<T> a = flash_args<T>(plan, scale, packed_head_view<const T>(x, 0, d.D),
-                                         packed_head_view<const T>(x, kv0, d.D),
-                                         packed_head_view<const T>(x, v0, d.D), bias);
-          FlashGradViews<T> gv{packed_head_view<T>(dx, 0, d.D), packed_head_view<T>(dx, kv0, d.D),
-                               packed_head_view<T>(dx, v0, d.D)};
-          db = flash_backward(a, bias, packed_head_view<const T>(o, 0, d.D), packed_head_view<const T>(gc, 0, d.D),
-                              lse, gv, want_db);
+          auto [q, k, v] = packed_qkv_views<const T>(x, d);
+          auto [dq, dk, dv] = packed_qkv_views<T>(dx, d);
+          db = flash_backward(flash_args<T>(plan, scale, q, k, v, bias), bias, packed_head_view<const T>(o, 0, d.D),
+                              packed_head_view<const T>(gc, 0, d.D), lse, FlashGradViews<T>{dq, dk, dv}, want_db);
         } else if (want_db) {
           db = zeros<T>(bias.shape());
         }

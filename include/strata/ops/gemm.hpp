@@ -258,18 +258,17 @@ inline void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, fl
 }  // namespace gemm_f32
 #endif
 
-// The M/N blocks gemm<T> cuts C into (matmul_kernel asks, to choose between
-// splitting one product and spreading a batch of them over the threads).
+// How many tasks gemm<T> splits one product into (matmul_kernel asks, to
+// choose between splitting one product and spreading a batch of them over
+// the threads).
 template <class T>
-GemmBlocks gemm_blocks(int64_t m, int64_t n, int64_t k) {
+int64_t gemm_tasks(int64_t m, int64_t n, int64_t k) {
+  auto count = [&](GemmBlocks bl) { return gemm_ceil_div(m, bl.bm) * gemm_ceil_div(n, bl.bn); };
 #if defined(STRATA_GEMM_PACKED_F32)
   if constexpr (std::is_same_v<T, float>)
-    if (gemm_f32::use_packed(m, n)) {
-      if (gemm_f32::split_k(m, n, k)) return {m, gemm_ceil_div(n, 2)};  // two tasks, as two blocks would be
-      return gemm_f32::blocks(m, n, k);
-    }
+    if (gemm_f32::use_packed(m, n)) return gemm_f32::split_k(m, n, k) ? 2 : count(gemm_f32::blocks(m, n, k));
 #endif
-  return eigen_gemm_blocks(m, n, k);
+  return count(eigen_gemm_blocks(m, n, k));
 }
 
 // Row-major C[m,n] = alpha·op(A)·op(B) + beta·C. op(A) is m×k: A is stored

@@ -34,6 +34,16 @@ inline MatrixLayout matrix_layout(int64_t rows, int64_t cols, int64_t s_row, int
   return {};
 }
 
+// x's last two dims as a GEMM operand of rows × cols with the given strides:
+// read in place when a layout fits, else x is replaced by a contiguous copy.
+template <class T>
+MatrixLayout matrix_operand(Tensor<T>& x, int64_t rows, int64_t cols, int64_t s_row, int64_t s_col) {
+  MatrixLayout l = matrix_layout(rows, cols, s_row, s_col);
+  if (l.ok) return l;
+  x = copy_contiguous(x);
+  return {true, false, std::max<int64_t>(cols, 1)};
+}
+
 // The forward kernel: a [..., n, k], b [..., k, m] (both at least 2-D) ->
 // fresh [broadcast(...), n, m]. Batch dims are read through broadcast
 // strides (no expanded copies).
@@ -43,16 +53,8 @@ Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
   int64_t n = a.shape()[na - 2], k = a.shape()[na - 1], m = b.shape()[nbd - 1];
   Shape ba(a.shape().begin(), a.shape().end() - 2), bb(b.shape().begin(), b.shape().end() - 2);
   Shape batch = broadcast_shapes(ba, bb, "matmul");
-  MatrixLayout la = matrix_layout(n, k, a.strides()[na - 2], a.strides()[na - 1]);
-  MatrixLayout lb = matrix_layout(k, m, b.strides()[nbd - 2], b.strides()[nbd - 1]);
-  if (!la.ok) {
-    a = copy_contiguous(a);
-    la = {true, false, std::max<int64_t>(k, 1)};
-  }
-  if (!lb.ok) {
-    b = copy_contiguous(b);
-    lb = {true, false, std::max<int64_t>(m, 1)};
-  }
+  MatrixLayout la = matrix_operand(a, n, k, a.strides()[na - 2], a.strides()[na - 1]);
+  MatrixLayout lb = matrix_operand(b, k, m, b.strides()[nbd - 2], b.strides()[nbd - 1]);
   Shape out_shape = batch;
   out_shape.push_back(n);
   out_shape.push_back(m);
@@ -78,8 +80,7 @@ Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
   // the same blocks, so the result does not change). Products that gemm
   // splits anyway run one after another, each using the threads, when the
   // batch is too short to share evenly. The choice changes the speed only.
-  GemmBlocks bl = gemm_blocks<T>(n, m, k);
-  int64_t blocks = ((n + bl.bm - 1) / bl.bm) * ((m + bl.bn - 1) / bl.bn);
+  int64_t blocks = gemm_tasks<T>(n, m, k);
   int64_t work = std::max<int64_t>(1, n * m * std::max<int64_t>(k, 1));
   int64_t grain = std::max<int64_t>(1, (int64_t{64} * 64 * 64) / work);
   int64_t threads = get_num_threads();
@@ -161,18 +162,14 @@ namespace detail {
 template <class T>
 Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shape& y_shape, int64_t rows) {
   const int64_t in = w.shape()[1], out = w.shape()[0];
-  MatrixLayout lx;
+  // x as [rows, in]: a view unless reshaping it would copy.
   Strides sx;
-  if (view_strides(x.shape(), x.strides(), Shape{rows, in}, sx)) lx = matrix_layout(rows, in, sx[0], sx[1]);
-  if (!lx.ok) {
+  if (!view_strides(x.shape(), x.strides(), Shape{rows, in}, sx)) {
     x = copy_contiguous(x);
-    lx = {true, false, std::max<int64_t>(in, 1)};
+    sx = Strides{in, 1};
   }
-  MatrixLayout lw = matrix_layout(out, in, w.strides()[0], w.strides()[1]);
-  if (!lw.ok) {
-    w = copy_contiguous(w);
-    lw = {true, false, std::max<int64_t>(in, 1)};
-  }
+  MatrixLayout lx = matrix_operand(x, rows, in, sx[0], sx[1]);
+  MatrixLayout lw = matrix_operand(w, out, in, w.strides()[0], w.strides()[1]);
   Tensor<T> y(y_shape);
   if (y.numel() == 0) return y;
   T* py = y.data();
