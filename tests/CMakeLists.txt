@@ -126,7 +126,7 @@ set(STRATA_TESTS
   "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
   "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp"
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
-  "test_train|unit|unit/test_train_utils.cpp"
+  "test_train|unit|unit/test_train_utils.cpp,unit/test_train_loop.cpp"
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
   "test_attention|unit,simd|unit/test_attention.cpp"
   "test_attention_gradcheck|gradcheck,simd|unit/test_attention_gradcheck.cpp"

@@ -132,8 +132,9 @@ const geolam::cli::RegisterCommand register_train{10, [](CLI::App& app) {
       ->check(at_least(1))
       ->capture_default_str();
   sub->add_option("--resume", o.resume,
-                  "none (a fresh run), auto (the newest checkpoint of the run folder; a fresh start if there is "
-                  "none), or a checkpoint path")
+                  "none (a fresh run; refuses a run folder that holds checkpoints), auto (the newest "
+                  "checkpoint of the run folder that opens, naming any it skips; a fresh start if there is none), "
+                  "or a checkpoint path")
       ->capture_default_str();
   sub->add_option("--threads", o.threads, "Worker threads (0: physical cores)")->check(at_least(0))->capture_default_str();
   sub->add_option("--prefetch", o.prefetch, "Batches made ahead on a background thread (0: none)")

@@ -74,19 +74,7 @@ nlohmann::json read_json_file(const std::string& path) {
   return j;
 }
 
-// The mean of a metric over the first or last n rows (how the run went, in two numbers).
-struct Curve {
-  std::vector<double> loss;
-  double head(std::size_t n) const { return mean(0, std::min(n, loss.size())); }
-  double tail(std::size_t n) const { return mean(loss.size() - std::min(n, loss.size()), loss.size()); }
-  double mean(std::size_t lo, std::size_t hi) const {
-    double s = 0;
-    for (std::size_t i = lo; i < hi; ++i) s += loss[i];
-    return hi > lo ? s / static_cast<double>(hi - lo) : NAN;
-  }
-};
-
-geolam::GfmLosses<float> evaluate(const geolam::GeometricModel<float>& model, const GfmBatch& b,
+geolam::GfmLosses<float> evaluate_held_out(const geolam::GeometricModel<float>& model, const GfmBatch& b,
                                   const geolam::GfmTrainOptions& o) {
   strata::NoGradGuard ng;
   return geolam::gfm_losses(model, b, o);
@@ -159,83 +147,54 @@ int run(const Args& a) {
     eval_batch = dataset->batch(first);
   }
 
-  // ---- model, optimizer, resume
+  // ---- model, optimizer, and the loop (strata::train::TrainLoop: resume, stop, checkpoints, metrics, progress)
   strata::Generator init(train.seed);
   geolam::GeometricModel<float> model(model_cfg, init);
   geolam::GfmPretrainer trainer(model, train);
-  strata::io::CheckpointManager manager(ckpt_dir, 2);
-  strata::train::Resumable<float> state;
-  state.model = &model;
-  state.optimizer = &trainer.optimizer();
-  state.scheduler = &trainer.scheduler();
-  state.config = run_config;
-  int64_t step = 0;
-  if (auto path = manager.resolve_resume(a.resume)) {
-    strata::io::CheckpointFile file(*path);
-    strata::train::restore(file, state);
-    if (state.config != run_config)
-      throw std::runtime_error("--resume: '" + *path + "' was written by a run with another config " +
-                               state.config.dump() + "; this run is " + run_config.dump());
-    step = state.step;
-    sampler->set_state(*state.loader);
-    std::cerr << kProgram << ": resumed from '" << *path << "' at step " << step << "\n";
-  } else if (a.resume == "auto") {
-    std::cerr << kProgram << ": no checkpoint in '" << ckpt_dir << "', starting fresh\n";
-  }
+  strata::train::Resumable<float> state{
+      .model = &model, .optimizer = &trainer.optimizer(), .scheduler = &trainer.scheduler()};
+  strata::train::TrainLoop<float> loop({.name = kProgram,
+                                        .label = "gfm",
+                                        .steps = train.steps,
+                                        .checkpoint_dir = ckpt_dir,
+                                        .keep_checkpoints = 2,
+                                        .checkpoint_every = a.checkpoint_every,
+                                        .resume = a.resume,
+                                        .eval_every = a.eval_every,
+                                        .metrics = a.metrics,
+                                        .log_every = a.log_every},
+                                       state, run_config);
   strata::train::Prefetcher<GfmBatch> loader(*sampler, make_batch, a.prefetch);
-
+  strata::train::bind_loader(loop, loader);
+  loop.resume();
   std::cerr << kProgram << ": preset " << a.preset << ", " << model.num_parameters() << " parameters, "
             << train.steps << " steps of " << train.batch << " frames, " << strata::get_num_threads()
             << " threads\n";
-  std::optional<strata::train::MetricsLogger> log;
-  if (!a.metrics.empty()) log.emplace(strata::train::MetricsOptions{.jsonl = a.metrics, .append = step > 0});
 
-  auto save_checkpoint = [&](int64_t at) {
-    state.step = at;
-    state.loader = loader.state();
-    return manager.save(at, strata::train::capture(state));
+  std::vector<geolam::GfmLosses<float>> evals;  // at the start, every --eval-every steps, at the end
+  auto evaluate = [&](int64_t) -> strata::train::MetricRow {
+    const geolam::GfmLosses<float>& e = evals.emplace_back(evaluate_held_out(model, eval_batch, train));
+    return {{"loss", static_cast<double>(e.total.item())}, {"depth_l1", e.depth}, {"normal_cos", e.normal},
+            {"rgb_mse", e.rgb}};
   };
-  auto log_eval = [&](int64_t at) {
-    geolam::GfmLosses<float> e = evaluate(model, eval_batch, train);
-    if (log) log->log(at, "eval", {{"loss", static_cast<double>(e.total.item())}, {"depth_l1", e.depth},
-                                   {"normal_cos", e.normal}, {"rgb_mse", e.rgb}});
-    return e;
+  auto step_fn = [&](int64_t) {
+    const geolam::GfmPretrainer::Step s = trainer.step(loader.next());
+    return strata::train::StepOutput{
+        .loss = s.loss,
+        .metrics = {{"depth_l1", s.depth}, {"normal_cos", s.normal}, {"rgb_mse", s.rgb}, {"lr", s.lr},
+                    {"grad_norm", s.grad_norm}},
+        .shown = {{"depth", s.depth}, {"normal", s.normal}, {"rgb", s.rgb}}};
   };
-  geolam::GfmLosses<float> eval_start = log_eval(step);
 
   // ---- train
-  strata::train::StopSignal stop;
-  strata::train::Progress bar(train.steps, {.desc = "gfm", .every = a.log_every, .initial = step});
-  Curve curve;
-  const auto t0 = std::chrono::steady_clock::now();
-  const int64_t first_step = step;
-  for (; step < train.steps; ++step) {
-    if (stop.requested()) {
-      std::string p = save_checkpoint(step);
-      bar.finish();
-      std::cerr << kProgram << ": stopped at step " << step << "; checkpoint '" << p
-                << "' (continue with --resume auto)\n";
-      return 128 + stop.signal();
-    }
-    GfmBatch batch = loader.next();
-    geolam::GfmPretrainer::Step s = trainer.step(batch);
-    if (!std::isfinite(s.loss))
-      throw std::runtime_error("the loss is not finite at step " + std::to_string(step) + "; lower --lr");
-    curve.loss.push_back(s.loss);
-    if (log)
-      log->log(step, "train", {{"loss", s.loss}, {"depth_l1", s.depth}, {"normal_cos", s.normal}, {"rgb_mse", s.rgb},
-                               {"lr", s.lr}, {"grad_norm", s.grad_norm}});
-    bar.update(1, {{"loss", s.loss}, {"depth", s.depth}, {"normal", s.normal}, {"rgb", s.rgb}});
-    if (a.eval_every > 0 && (step + 1) % a.eval_every == 0 && step + 1 < train.steps) log_eval(step + 1);
-    if (a.checkpoint_every > 0 && (step + 1) % a.checkpoint_every == 0 && step + 1 < train.steps)
-      save_checkpoint(step + 1);
-  }
-  bar.finish();
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  geolam::GfmLosses<float> eval_end = log_eval(step);
+  const strata::train::LoopResult run = loop.run(step_fn, evaluate);
+  if (run.stopped) return 128 + run.signal;
+  const int64_t step = run.steps;
+  const double seconds = run.seconds;
+  const geolam::GfmLosses<float>& eval_start = evals.front();
+  const geolam::GfmLosses<float>& eval_end = evals.back();
 
   // ---- save
-  save_checkpoint(step);
   strata::io::Metadata meta{{"generator", kProgram},
                             {"preset", a.preset},
                             {"gfm_train", nlohmann::json(train).dump()},
@@ -243,11 +202,11 @@ int run(const Args& a) {
                             {"data", a.data.empty() ? "world" : a.data}};
   geolam::save_geometric_model(a.out, model, meta);
 
-  const int64_t ran = step - first_step;
+  const int64_t ran = step - run.first_step;
   std::cerr << kProgram << ": " << ran << " steps in " << seconds << " s (" << (ran * train.batch) / std::max(seconds, 1e-9)
             << " frames/s)\n";
-  if (!curve.loss.empty())
-    std::cerr << kProgram << ": train loss " << curve.head(10) << " (first 10 steps) -> " << curve.tail(10)
+  if (!run.losses.empty())
+    std::cerr << kProgram << ": train loss " << run.loss_head() << " (first 10 steps) -> " << run.loss_tail()
               << " (last 10)\n";
   std::cerr << kProgram << ": held-out loss " << eval_start.total.item() << " -> " << eval_end.total.item()
             << "  (depth L1 " << eval_start.depth << " -> " << eval_end.depth << " m, normal 1-cos "
@@ -294,7 +253,8 @@ int main(int argc, char** argv) {
   app.add_option("--preview", a.preview,
                  "At the end, write a PNG of 8 held-out frames: input, reconstruction, depth and normals (target and "
                  "prediction)");
-  app.add_option("--resume", a.resume, "Continue a run: auto (newest checkpoint in --checkpoint-dir), none, or a path")
+  app.add_option("--resume", a.resume, "none (a fresh run; refuses a --checkpoint-dir that holds checkpoints), auto (the newest checkpoint "
+                 "that opens, naming any it skips), or a checkpoint path")
       ->capture_default_str();
   app.add_option("--checkpoint-dir", a.checkpoint_dir, "Folder of training checkpoints (default: <out>.ckpt)");
   app.add_option("--checkpoint-every", a.checkpoint_every,

@@ -79,19 +79,16 @@ void run_encoder(const EncoderArgs& a) {
             << ae.num_parameters() << " parameters; " << train.steps << " steps of " << train.batch
             << " rendered frames, " << strata::get_num_threads() << " threads\n";
   const double before = held_out_mse(ae, train);
-  auto bar = a.run.bar(train.steps, "E_v");
   double head = 0, tail = 0;
   const int64_t n = std::min<int64_t>(10, train.steps);
   const auto t0 = std::chrono::steady_clock::now();
-  const geolam::FrameAutoencoderStep last =
-      geolam::pretrain_frame_autoencoder(ae, train, [&](const geolam::FrameAutoencoderStep& s) {
-        if (!std::isfinite(s.loss))
-          throw std::runtime_error("the loss is not finite at step " + std::to_string(s.step) + "; lower --lr");
+  const geolam::FrameAutoencoderStep last = geolam::pretrain_frame_autoencoder(
+      ae, train,
+      [&](const geolam::FrameAutoencoderStep& s) {
         if (s.step < n) head += s.loss / static_cast<double>(n);
         if (s.step >= train.steps - n) tail += s.loss / static_cast<double>(n);
-        if (bar) bar->update(1, {{"mse", s.loss}, {"lr", s.lr}});
-      });
-  if (bar) bar->finish();
+      },
+      a.run.loop(std::string(kWamProgram) + " encoder", "E_v"));
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const double after = held_out_mse(ae, train);
   geolam::save_frame_autoencoder(a.out, ae,

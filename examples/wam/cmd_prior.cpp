@@ -38,12 +38,8 @@ void run_prior(PriorArgs a) {
   std::cerr << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
             << cfg.video_depth << "), " << a.o.steps << " steps of " << a.o.batch << " clips, "
             << strata::get_num_threads() << " threads; cache " << cache.hash() << "\n";
-  auto bar = a.run.bar(a.o.steps, "prior");
   const geolam::VideoPriorResult r =
-      geolam::train_video_prior(cache, cfg, a.o, a.out, [&](int64_t, double loss) {
-        if (bar) bar->update(1, {{"L_vid", loss}});
-      });
-  if (bar) bar->finish();
+      geolam::train_video_prior(cache, cfg, a.o, a.out, {}, a.run.loop(std::string(kWamProgram) + " prior", "prior"));
   std::cout << "video prior: " << r.steps << " steps in " << r.seconds << " s, L_vid " << r.loss_head
             << " (first steps) -> " << r.loss_tail << " (last steps); saved '" << r.path << "'\n";
 }

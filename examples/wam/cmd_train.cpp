@@ -68,7 +68,8 @@ const geolam::cli::RegisterCommand register_train{40, [](CLI::App& app) {
       ->check(at_least(1))
       ->capture_default_str();
   sub->add_option("--resume", o.resume,
-                  "none (a fresh run), auto (the newest checkpoint of the run folder; fresh if there is none), or a "
+                  "none (a fresh run; refuses a run folder that holds checkpoints), auto (the newest "
+                  "checkpoint of the run folder that opens, naming any it skips; fresh if there is none), or a "
                   "checkpoint path")
       ->capture_default_str();
   args->run.add_to(sub);

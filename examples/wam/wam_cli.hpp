@@ -39,6 +39,10 @@ struct RunFlags {
   void apply() const {
     if (threads > 0) strata::set_num_threads(threads);
   }
+  // The training loop's options these flags set (name: how its messages begin; label: the bar's).
+  strata::train::LoopOptions loop(const std::string& name, const std::string& label) const {
+    return {.name = name, .label = label, .progress = !no_progress, .log_every = log_every};
+  }
   // A progress bar over `total` units, or none with --no-progress.
   std::unique_ptr<strata::train::Progress> bar(int64_t total, const std::string& desc, int64_t every = -1) const {
     if (no_progress) return nullptr;

@@ -382,12 +382,12 @@ TEST_F(LamTrainTest, BadInputFailsWithASentenceAndKeepsTheGoodCheckpoint) {
   fs::copy_file(corrupt, newest);
   LamTrainOptions newest_corrupt = o;
   newest_corrupt.resume = "auto";
-  try {
-    train_lam(newest_corrupt);
-    ADD_FAILURE() << "expected an error for the corrupt newest checkpoint";
-  } catch (const std::exception& e) {
-    EXPECT_NE(std::string(e.what()).find("cannot be read"), std::string::npos) << e.what();
-  }
+  // The resume policy (strata/train/loop.hpp): the unreadable newest file is
+  // skipped, by name, for the good one at step 2; the run had nothing left to
+  // train, so no checkpoint is written.
+  const LamTrainResult fallback = train_lam(newest_corrupt);
+  EXPECT_EQ(fallback.steps, 2);
+  EXPECT_EQ(fallback.checkpoint, good.checkpoint);
   EXPECT_EQ(read_bytes(good.checkpoint), bytes);
   EXPECT_EQ(read_bytes(newest), read_bytes(corrupt)) << "the trainer wrote over a checkpoint file";
 }

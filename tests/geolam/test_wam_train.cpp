@@ -330,17 +330,16 @@ TEST_F(WamTrainTest, AFreshRunRefusesAUsedFolderAndAResumeOtherSettings) {
   pixel.resume = "auto";
   pixel.lam = "pixel";
   expect_error(pixel, "other settings");
-  // A corrupt newest checkpoint is an error, not a silent fall-back to an older one.
+  // A corrupt newest checkpoint is skipped, by name, for the good one at step 2
+  // (strata/train/loop.hpp's resume policy): nothing is left to train, nothing is written.
   const fs::path newest = strata::io::CheckpointManager((fs::path(o.out) / kWamRunCheckpoints).string()).path_for(5);
   std::ofstream(newest, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
   WamTrainOptions corrupt = o;
   corrupt.resume = "auto";
-  try {
-    train_wam(corrupt);
-    ADD_FAILURE() << "expected an error for the corrupt newest checkpoint";
-  } catch (const std::exception& e) {
-    EXPECT_NE(std::string(e.what()).find("cannot be read"), std::string::npos) << e.what();
-  }
+  const WamTrainResult fallback = train_wam(corrupt);
+  EXPECT_EQ(fallback.steps, 2);
+  EXPECT_EQ(fallback.checkpoint, good.checkpoint);
+  EXPECT_EQ(read_bytes(good.checkpoint), bytes);
   fs::remove(newest);
   // Resuming the finished run with its own settings is allowed: nothing left to train.
   WamTrainOptions same = o;

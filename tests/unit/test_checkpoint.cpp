@@ -16,6 +16,17 @@ using namespace strata;
 namespace fs = std::filesystem;
 
 namespace {
+// fn throws E with `phrase` in its message.
+template <class E, class Fn>
+void expect_throws_with(Fn&& fn, const std::string& phrase) {
+  try {
+    fn();
+    ADD_FAILURE() << "expected an error mentioning '" << phrase << "'";
+  } catch (const E& e) {
+    EXPECT_NE(std::string(e.what()).find(phrase), std::string::npos) << e.what();
+  }
+}
+
 fs::path fresh_dir(const std::string& name) {
   fs::path d = fs::temp_directory_path() / ("strata-ckpt-" + name + "-" + std::to_string(::getpid()));
   fs::remove_all(d);
@@ -55,7 +66,7 @@ std::vector<float> run(int64_t stop, int64_t save_at, const std::string& dir, bo
   io::CheckpointManager manager(dir, 2);
   int64_t step = 0;
   if (resume) {
-    auto path = manager.resolve_resume("auto");
+    auto path = train::plan_resume(manager, "auto").path;
     EXPECT_TRUE(path.has_value());
     if (!path) return {};
     train::restore(io::CheckpointFile(*path), state);
@@ -139,22 +150,35 @@ TEST(Checkpoint, AtomicSafetensorsKeepsTheGivenMetadata) {
   fs::remove_all(dir);
 }
 
-TEST(Checkpoint, ManagerKeepsLastNAndResolvesResume) {
+TEST(Checkpoint, ManagerKeepsLastNAndTheResumePolicyHolds) {
   auto dir = fresh_dir("manager");
   io::CheckpointManager m(dir.string(), 2);
-  EXPECT_FALSE(m.resolve_resume("auto").has_value());
+  // An empty folder: auto starts fresh, so does none.
+  EXPECT_FALSE(train::plan_resume(m, "auto").path.has_value());
+  EXPECT_FALSE(train::plan_resume(m, "none").path.has_value());
   for (int64_t s : {10, 20, 30}) {
     io::CheckpointData d;
     d.add<float>("model.", {{"w", full<float>({2}, static_cast<float>(s))}});
     m.save(s, d);
   }
   EXPECT_EQ(m.steps(), (std::vector<int64_t>{20, 30}));
-  EXPECT_EQ(*m.resolve_resume("auto"), m.path_for(30));
-  EXPECT_FALSE(m.resolve_resume("none").has_value());
-  EXPECT_THROW(m.resolve_resume((dir / "nope").string()), IoError);
-  // a torn newest file is skipped in favour of the last good one
+  EXPECT_EQ(*train::plan_resume(m, "auto").path, m.path_for(30));
+  EXPECT_TRUE(train::plan_resume(m, "auto").skipped.empty());
+  // A fresh run never writes over a folder that holds checkpoints.
+  expect_throws_with<IoError>([&] { train::plan_resume(m, "none"); }, "already holds checkpoints");
+  expect_throws_with<IoError>([&] { train::plan_resume(m, (dir / "nope").string()); }, "no checkpoint file");
+  EXPECT_EQ(*train::plan_resume(m, m.path_for(20)).path, m.path_for(20));
+  // A torn newest file is skipped, by name, in favour of the last good one.
   { std::ofstream(m.path_for(40)) << "garbage"; }
+  const train::ResumePlan plan = train::plan_resume(m, "auto");
+  EXPECT_EQ(*plan.path, m.path_for(30));
+  ASSERT_EQ(plan.skipped.size(), 1u);
+  EXPECT_NE(plan.skipped[0].find(m.path_for(40)), std::string::npos) << plan.skipped[0];
   EXPECT_EQ(*m.latest(), m.path_for(30));
+  expect_throws_with<IoError>([&] { train::plan_resume(m, m.path_for(40)); }, "cannot be read");
+  // When no checkpoint opens, auto refuses instead of starting fresh.
+  for (int64_t s : {20, 30}) std::ofstream(m.path_for(s), std::ios::trunc) << "torn";
+  expect_throws_with<IoError>([&] { train::plan_resume(m, "auto"); }, "cannot continue");
   fs::remove_all(dir);
 }
 

@@ -35,7 +35,7 @@
 #include <strata/train.hpp>
 
 #include "../common/content_hash.hpp"
-#include "../common/run_folder.hpp"
+#include "../common/run_result.hpp"
 #include "../gfm/gfm_io.hpp"
 #include "../world/config_json.hpp"
 #include "lam_config.hpp"
@@ -267,22 +267,28 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
   strata::train::Sampler sampler(static_cast<int64_t>(data.train().size()),
                                  {.batch_size = o.batch, .shuffle = true, .drop_last = true, .seed = o.seed});
 
-  // ---- run folder and resume
-  const std::string ckpt_dir = (fs::path(o.out) / kLamRunCheckpoints).string();
+  // ---- run folder and the loop (strata::train::TrainLoop: resume, stop, checkpoints, metrics, progress)
   fs::create_directories(o.out);  // only now, after every input was read
-  strata::io::CheckpointManager manager(ckpt_dir, o.keep_checkpoints);
-  strata::train::Resumable<float> state;
-  state.model = &model;
-  state.optimizer = &optimizer;
-  state.scheduler = &scheduler;
-  state.config = identity;
-  int64_t step = 0;
-  if (std::optional<std::string> path = run_folder::resume_path(o.resume, o.out, manager)) {
-    step = run_folder::restore(*path, state, identity, sampler);
-    std::cerr << kWho << ": resumed from '" << *path << "' at step " << step << "\n";
-  }
+  LamTrainResult result;
+  result.metrics = (fs::path(o.out) / kLamRunMetrics).string();
+  strata::train::Resumable<float> state{.model = &model, .optimizer = &optimizer, .scheduler = &scheduler};
+  strata::train::TrainLoop<float> loop({.name = kWho,
+                                        .label = "lam",
+                                        .steps = o.train ? o.steps : 0,
+                                        .checkpoint_dir = (fs::path(o.out) / kLamRunCheckpoints).string(),
+                                        .keep_checkpoints = o.keep_checkpoints,
+                                        .checkpoint_every = o.checkpoint_every,
+                                        .resume = o.resume,
+                                        .eval_every = o.eval_every,
+                                        .metrics = result.metrics,
+                                        .progress = o.progress,
+                                        .log_every = o.log_every,
+                                        .on_step = o.on_step},
+                                       state, identity);
   strata::train::Prefetcher<LamBatch<float>> loader(
       sampler, [&](const std::vector<int64_t>& idx) { return make_batch(data.train(), idx); }, o.prefetch);
+  strata::train::bind_loader(loop, loader);
+  loop.resume();
 
   const LamDataSummary& s = data.summary();
   std::cerr << kWho << ": " << s.human_episodes << " human + " << s.video_episodes << " video episodes ("
@@ -298,91 +304,46 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
             << model.num_parameters() << " trainable parameters, " << o.steps << " steps of " << o.batch
             << " clips, lr " << o.lr << ", " << strata::get_num_threads() << " threads\n";
 
-  // ---- metrics and the held-out batch
-  const std::string metrics_path = (fs::path(o.out) / kLamRunMetrics).string();
-  strata::train::MetricsLogger log({.jsonl = metrics_path, .append = step > 0});
+  // ---- the held-out batch and the step
   const std::vector<int64_t> eval_idx = eval_indices(static_cast<int64_t>(data.held_out().size()), o.eval_clips,
                                                      o.split_seed);
   std::optional<LamBatch<float>> eval_batch;
   if (!eval_idx.empty()) eval_batch = make_batch(data.held_out(), eval_idx);
-  auto run_eval = [&](int64_t at) {
-    if (!eval_batch) return LamEval{};
-    LamEval e = evaluate_lam(model, *eval_batch);
-    log.log(at, "eval", eval_row(e));
-    return e;
+  std::vector<LamEval> evals;  // at the start, every eval_every steps, at the end
+  auto evaluate = [&](int64_t) {
+    evals.push_back(eval_batch ? evaluate_lam(model, *eval_batch) : LamEval{});
+    return eval_batch ? eval_row(evals.back()) : strata::train::MetricRow{};
   };
-
-  LamTrainResult result;
-  result.metrics = metrics_path;
-  auto save = [&](int64_t at) {
-    state.step = at;
-    state.loader = loader.state();
-    result.checkpoint = manager.save(at, strata::train::capture(state));
-    return result.checkpoint;
-  };
-  result.eval_start = run_eval(step);
-
-  // ---- train
-  const int64_t last = o.train ? o.steps : 0;
-  strata::train::StopSignal stop;
-  std::optional<strata::train::Progress> bar;
-  if (o.progress && step < last) bar.emplace(last, strata::train::ProgressOptions{.desc = "lam", .every = o.log_every, .initial = step});
-  std::vector<double> curve, pixel_curve;  // training loss and its L_pixel term, per step
-  const int64_t first = step;
-  int64_t saved_at = -1;
-  const auto t0 = std::chrono::steady_clock::now();
-  for (; step < last; ++step) {
-    if (stop.requested()) {
-      save(step);
-      if (bar) bar->finish();
-      std::cerr << kWho << ": stopped at step " << step << "; checkpoint '" << result.checkpoint
-                << "' (continue with --resume auto)\n";
-      result.stopped = true;
-      result.signal = stop.signal();
-      result.steps = step;
-      result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      return result;
-    }
+  std::vector<double> pixel_curve;  // the L_pixel term per step
+  auto step_fn = [&](int64_t step) {
     LamBatch<float> batch = loader.next();
     const double lr = optimizer.param_groups()[0].lr;
     const double lg = geometry_on ? lambda_geo(step, o.resolved_geo_hold(), o.resolved_geo_ramp()) : 0.0;
     const LamStep st = lam_train_step(model, optimizer, batch, o.objective, o.lambda_pixel, lg, o.clip_grad);
-    if (!std::isfinite(st.loss))
-      throw std::runtime_error("the loss is not finite at step " + std::to_string(step) + "; lower --lr");
+    strata::train::StepOutput out{.loss = st.loss};
+    if (!std::isfinite(st.loss)) return out;  // the loop stops the run, naming the step
     scheduler.step();
     const LamLosses<float>& l = st.losses;
-    const double loss = st.loss, norm = st.grad_norm;
-    curve.push_back(loss);
     if (std::isfinite(l.pixel)) pixel_curve.push_back(l.pixel);
     result.last_pixel = l.pixel;
     result.last_geo = l.geo;
     result.last_feature = l.feature;
-    log.log(step, "train", {{"loss", loss}, {"pixel", l.pixel}, {"geo", l.geo}, {"feature", l.feature},
-                            {"lambda_pixel", is_feature_objective(o.objective) ? 0.0 : o.lambda_pixel},
-                            {"lambda_geo", lg}, {"lr", lr}, {"grad_norm", norm}});
-    if (bar) {
-      strata::train::Progress::Metrics m{{"loss", loss}};
-      if (std::isfinite(l.pixel)) m.emplace_back("pixel", l.pixel);
-      if (std::isfinite(l.geo)) m.emplace_back("geo", l.geo);
-      if (std::isfinite(l.feature)) m.emplace_back("feature", l.feature);
-      bar->update(1, m);
-    }
-    if (o.eval_every > 0 && (step + 1) % o.eval_every == 0 && step + 1 < last) run_eval(step + 1);
-    if (o.checkpoint_every > 0 && (step + 1) % o.checkpoint_every == 0 && step + 1 < last) {
-      save(step + 1);
-      saved_at = step + 1;
-    }
-    if (o.on_step) o.on_step(step + 1);
-  }
-  if (bar) bar->finish();
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  result.steps = step;
-  result.loss_head = run_folder::curve_mean(curve, true, 10);
-  result.loss_tail = run_folder::curve_mean(curve, false, 10);
-  result.pixel_head = run_folder::curve_mean(pixel_curve, true, 10);
-  result.pixel_tail = run_folder::curve_mean(pixel_curve, false, 10);
-  result.eval_end = step > first ? run_eval(step) : result.eval_start;
-  if (saved_at != step) save(step);
+    out.metrics = {{"pixel", l.pixel}, {"geo", l.geo}, {"feature", l.feature},
+                   {"lambda_pixel", is_feature_objective(o.objective) ? 0.0 : o.lambda_pixel},
+                   {"lambda_geo", lg}, {"lr", lr}, {"grad_norm", st.grad_norm}};
+    const std::pair<const char*, double> terms[] = {{"pixel", l.pixel}, {"geo", l.geo}, {"feature", l.feature}};
+    for (const auto& [k, v] : terms)
+      if (std::isfinite(v)) out.shown.emplace_back(k, v);
+    return out;
+  };
+
+  // ---- train
+  const strata::train::LoopResult run = loop.run(step_fn, evaluate);
+  take_loop_result(result, run, evals);
+  if (run.stopped) return result;  // a checkpoint, no export
+  result.pixel_head = strata::train::head_mean(pixel_curve, 10);
+  result.pixel_tail = strata::train::tail_mean(pixel_curve, 10);
+  const int64_t step = run.steps, first = run.first_step;
 
   // ---- export
   result.encoder = (fs::path(o.out) / kLamRunEncoder).string();

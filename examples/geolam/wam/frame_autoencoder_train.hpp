@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include <strata/train.hpp>
+
 #include "geolam/common/scheduled_adamw.hpp"
 #include "geolam/gfm/frame_source.hpp"
 #include "geolam/wam/frame_autoencoder.hpp"
@@ -83,11 +85,14 @@ struct FrameAutoencoderStep {
   double lr, grad_norm;
 };
 
-// Trains `model` in place; calls progress (if set) after every step and
+// Trains `model` in place on the one training loop (strata::train::TrainLoop;
+// `loop` sets its name, progress bar, metrics and, with a checkpoint folder,
+// resume; steps come from o); calls progress (if set) after every step and
 // returns the last step's record.
 inline FrameAutoencoderStep pretrain_frame_autoencoder(
     FrameAutoencoder<float>& model, const FrameAutoencoderTrainOptions& o,
-    const std::function<void(const FrameAutoencoderStep&)>& progress = {}) {
+    const std::function<void(const FrameAutoencoderStep&)>& progress = {},
+    strata::train::LoopOptions loop = {.name = "E_v", .progress = false}) {
   o.validate();
   const WorldFrames frames = frame_autoencoder_frames(model.config().image_size, o);
   ScheduledAdamW train(model.named_parameters(), {.lr = o.lr,
@@ -96,18 +101,26 @@ inline FrameAutoencoderStep pretrain_frame_autoencoder(
                                                   .steps = o.steps,
                                                   .weight_decay = o.weight_decay,
                                                   .clip_grad = o.clip_grad});
+  strata::train::Resumable<float> state{
+      .model = &model, .optimizer = &train.optimizer(), .scheduler = &train.scheduler()};
+  loop.steps = o.steps;
+  strata::train::TrainLoop<float> runner(std::move(loop), state, {{"model", model.config()}, {"train", o}});
   model.train();
   FrameAutoencoderStep rec{};
   std::vector<int64_t> indices(static_cast<std::size_t>(o.batch));
-  for (int64_t k = 0; k < o.steps; ++k) {
-    std::iota(indices.begin(), indices.end(), k * o.batch);
+  const strata::train::LoopResult run = runner.run([&](int64_t k) {
+    std::iota(indices.begin(), indices.end(), k * o.batch);  // step k reads samples [k·batch, (k+1)·batch)
     const strata::Tensor<float> images = frames.batch(indices).images;
     const strata::Tensor<float> loss = model.reconstruction_loss(images);
     const ScheduledAdamW::Update u = train.step(loss);
     rec = {k, static_cast<double>(loss.item()), u.lr, u.grad_norm};
     if (progress) progress(rec);
-  }
+    return strata::train::StepOutput{.loss = rec.loss, .metrics = {{"lr", u.lr}, {"grad_norm", u.grad_norm}}};
+  });
   model.eval();
+  if (run.stopped)
+    throw std::runtime_error("E_v pretraining: stopped by signal " + std::to_string(run.signal) + " at step " +
+                             std::to_string(run.steps));
   return rec;
 }
 

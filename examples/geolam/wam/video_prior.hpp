@@ -1,5 +1,5 @@
 #pragma once
-// The video prior (issue 7, "Video DiT"): a stand-in for the paper's
+// The video prior (the paper's "Video DiT" initialization): a stand-in for the paper's
 // Wan2.2-5B initialization of the video branch ("we initialize the video
 // branch from Wan2.2-5B"). One video-only flow-matching stage trains a
 // VideoDiT on action-free clips with the clean anchor, and is saved once;
@@ -175,9 +175,13 @@ strata::Tensor<float> video_prior_loss(const VideoDiT<float>& video, const Video
 // The prior's freshly initialized Video DiT for `seed` (what training starts from).
 std::shared_ptr<VideoDiT<float>> video_prior_init(const WamConfig& cfg, uint64_t seed);
 
+// Trains the prior on the one training loop (strata::train::TrainLoop; `loop`
+// sets its name, progress bar, metrics and, with a checkpoint folder, resume;
+// the steps come from options) and saves it at out_path.
 VideoPriorResult train_video_prior(const FeatureCache& cache, const WamConfig& cfg, const VideoPriorOptions& options,
                                    const std::string& out_path,
-                                   const std::function<void(int64_t step, double loss)>& progress = {});
+                                   const std::function<void(int64_t step, double loss)>& progress = {},
+                                   strata::train::LoopOptions loop = {.name = "video prior", .progress = false});
 
 // Writes a prior file atomically; `extra` adds metadata, the keys above win.
 void save_video_prior(const std::string& path, const VideoDiT<float>& video, const Standardizer<float>& video_stats,
@@ -288,7 +292,8 @@ inline void save_video_prior(const std::string& path, const VideoDiT<float>& vid
 
 inline VideoPriorResult train_video_prior(const FeatureCache& cache, const WamConfig& cfg,
                                           const VideoPriorOptions& o, const std::string& out_path,
-                                          const std::function<void(int64_t step, double loss)>& progress) {
+                                          const std::function<void(int64_t step, double loss)>& progress,
+                                          strata::train::LoopOptions loop) {
   const auto start = std::chrono::steady_clock::now();
   const VideoPriorData data(cache, cfg, o);  // validates o, cfg and their fit to the cache
   std::shared_ptr<VideoDiT<float>> video = video_prior_init(cfg, o.seed);
@@ -303,23 +308,30 @@ inline VideoPriorResult train_video_prior(const FeatureCache& cache, const WamCo
                                 .steps = o.steps,
                                 .weight_decay = o.weight_decay,
                                 .clip_grad = o.clip_grad});
+  strata::train::Resumable<float> state{
+      .model = video.get(), .optimizer = &train.optimizer(), .scheduler = &train.scheduler()};
+  loop.steps = o.steps;
+  strata::train::TrainLoop<float> runner(std::move(loop), state,
+                                         {{"model", cfg}, {"options", o}, {"cache_hash", cache.hash()}});
   video->train();
-  std::vector<double> losses;
-  losses.reserve(static_cast<std::size_t>(o.steps));
-  for (int64_t step = 0; step < o.steps; ++step) {
+  const strata::train::LoopResult run = runner.run([&](int64_t step) {  // the batch is a function of the step
     const strata::Tensor<float> loss = video_prior_loss(*video, data.batch(step));
     train.step(loss);
-    losses.push_back(static_cast<double>(loss.item()));
-    if (progress) progress(step, losses.back());
-  }
+    const double l = static_cast<double>(loss.item());
+    if (progress) progress(step, l);
+    return strata::train::StepOutput{.loss = l};
+  });
   video->eval();
   video->task_embedder->unfreeze();
-  const auto w = static_cast<std::ptrdiff_t>(video_prior_window(o.steps));
+  if (run.stopped)
+    throw std::runtime_error("video prior: stopped by signal " + std::to_string(run.signal) + " at step " +
+                             std::to_string(run.steps) + "; nothing saved at '" + out_path + "'");
+  const auto w = static_cast<std::size_t>(video_prior_window(o.steps));
   VideoPriorResult r;
   r.path = out_path;
   r.steps = o.steps;
-  r.loss_head = std::accumulate(losses.begin(), losses.begin() + w, 0.0) / static_cast<double>(w);
-  r.loss_tail = std::accumulate(losses.end() - w, losses.end(), 0.0) / static_cast<double>(w);
+  r.loss_head = strata::train::head_mean(run.losses, w);
+  r.loss_tail = strata::train::tail_mean(run.losses, w);
   save_video_prior(out_path, *video, data.video(), cache.info().ev_hash, cache.hash(), o,
                    {{"loss_head", std::to_string(r.loss_head)},
                     {"loss_tail", std::to_string(r.loss_tail)},

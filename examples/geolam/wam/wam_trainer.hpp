@@ -1,5 +1,5 @@
 #pragma once
-// One world-action model run (the `geolam_wam train` subcommand, issue 7):
+// One world-action model run (the `geolam_wam train` subcommand):
 // the feature cache (feature_cache.hpp) -> clips, standardization and noised
 // batches (wam_data.hpp) -> WorldActionModel with the Video DiT initialised
 // from the video prior (video_prior.hpp) -> L_wam of Eq. (wam_objective)
@@ -42,7 +42,7 @@
 #include <strata/train.hpp>
 
 #include "geolam/common/content_hash.hpp"
-#include "geolam/common/run_folder.hpp"
+#include "geolam/common/run_result.hpp"
 #include "geolam/common/scheduled_adamw.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/video_prior.hpp"
@@ -176,7 +176,7 @@ inline constexpr const char* kWamRunArtifact = "wam.safetensors";
 namespace wam_train_detail {
 
 inline constexpr const char* kWho = "geolam_wam train";
-inline constexpr int64_t kProjectAfter = 20;  // steps before the projected total is printed (issue 7)
+inline constexpr int64_t kProjectAfter = 20;  // steps before the projected total is printed
 
 // The preset's architecture, the --config overlay, and latent = false for the baseline.
 inline WamConfig model_config(const WamTrainOptions& o) {
@@ -305,21 +305,29 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
   strata::train::Sampler sampler(static_cast<int64_t>(data.train().size()),
                                  {.batch_size = batch, .shuffle = true, .drop_last = true, .seed = o.seed});
 
-  // ---- run folder and resume
+  // ---- run folder and the loop (strata::train::TrainLoop: resume, stop, checkpoints, metrics, progress)
   fs::create_directories(o.out);  // only now, after every input was read
-  strata::io::CheckpointManager manager((fs::path(o.out) / kWamRunCheckpoints).string(),
-                                        static_cast<int>(o.keep_checkpoints));
-  strata::train::Resumable<float> state;
-  state.model = &model;
-  state.optimizer = &opt.optimizer();
-  state.scheduler = &opt.scheduler();
-  state.ema = &ema;  // the EMA shadow is part of the run: the artifact is made from it
-  state.config = identity;
-  int64_t step = 0;
-  if (std::optional<std::string> path = run_folder::resume_path(o.resume, o.out, manager)) {
-    step = run_folder::restore(*path, state, identity, sampler);
-    std::cerr << kWho << ": resumed from '" << *path << "' at step " << step << "\n";
-  }
+  WamTrainResult result;
+  result.metrics = (fs::path(o.out) / kWamRunMetrics).string();
+  // The EMA shadow is part of the run: the artifact is made from it.
+  strata::train::Resumable<float> state{
+      .model = &model, .optimizer = &opt.optimizer(), .scheduler = &opt.scheduler(), .ema = &ema};
+  strata::train::TrainLoop<float> loop({.name = kWho,
+                                        .label = "wam",
+                                        .steps = steps,
+                                        .checkpoint_dir = (fs::path(o.out) / kWamRunCheckpoints).string(),
+                                        .keep_checkpoints = static_cast<int>(o.keep_checkpoints),
+                                        .checkpoint_every = o.checkpoint_every,
+                                        .resume = o.resume,
+                                        .eval_every = o.eval_every,
+                                        .metrics = result.metrics,
+                                        .progress = o.progress,
+                                        .log_every = o.log_every,
+                                        .project_after = kProjectAfter,
+                                        .on_step = o.on_step},
+                                       state, identity);
+  strata::train::bind_loader(loop, sampler);
+  loop.resume();
 
   const WamSplit& split = data.split();
   std::cerr << kWho << ": " << split.train.size() << " training / " << split.held_out.size()
@@ -331,93 +339,39 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
             << " steps of " << batch << " clips, lr " << o.resolved_lr() << ", EMA " << o.ema_decay << ", "
             << strata::get_num_threads() << " threads\n";
 
-  // ---- metrics and the held-out evaluation (with the EMA weights)
-  WamTrainResult result;
-  result.metrics = (fs::path(o.out) / kWamRunMetrics).string();
-  strata::train::MetricsLogger log({.jsonl = result.metrics, .append = step > 0});
-  double eval_seconds = 0;
-  auto run_eval = [&](int64_t at) {
-    const auto t = std::chrono::steady_clock::now();
-    WamEval e;
+  // ---- the held-out evaluation (with the EMA weights) and the step
+  std::vector<WamEval> evals;  // at the start, every eval_every steps, at the end
+  auto evaluate = [&](int64_t) {
     {
       auto swapped = ema.swap_into(model);
-      e = evaluate_wam(model, data, data.held_out(), o.eval_clips, o.euler_steps, o.split_seed);
+      evals.push_back(evaluate_wam(model, data, data.held_out(), o.eval_clips, o.euler_steps, o.split_seed));
     }
-    eval_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-    if (e.clips > 0) log.log(at, "eval", eval_row(e));
-    return e;
+    return evals.back().clips > 0 ? eval_row(evals.back()) : strata::train::MetricRow{};
   };
-  auto save = [&](int64_t at) {
-    state.step = at;
-    state.loader = sampler.state();
-    result.checkpoint = manager.save(at, strata::train::capture(state));
-  };
-  result.eval_start = run_eval(step);
-
-  // ---- train
-  strata::train::StopSignal stop;
-  std::optional<strata::train::Progress> bar;
-  if (o.progress && step < steps)
-    bar.emplace(steps, strata::train::ProgressOptions{.desc = "wam", .every = o.log_every, .initial = step});
-  std::vector<double> curve;
-  const int64_t first = step;
-  int64_t saved_at = -1;
-  const auto t0 = std::chrono::steady_clock::now();
-  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
-  for (; step < steps; ++step) {
-    if (stop.requested()) {
-      save(step);
-      if (bar) bar->finish();
-      std::cerr << kWho << ": stopped at step " << step << "; checkpoint '" << result.checkpoint
-                << "' (continue with --resume auto)\n";
-      result.stopped = true;
-      result.signal = stop.signal();
-      result.steps = step;
-      result.seconds = elapsed();
-      return result;
-    }
+  auto step_fn = [&](int64_t step) {
     const WamBatch b = data.batch(data.train(), sampler.next(), o.seed, step);
     const WamPrediction<float> pred = model.forward(b.inputs);
     const WamLosses<float> l = wam_loss(cfg, pred.u_vid, pred.u_lat, pred.u_act, b.targets);
-    const double loss = static_cast<double>(l.total.item());
-    if (!std::isfinite(loss))
-      throw std::runtime_error("the loss is not finite at step " + std::to_string(step) + "; lower --lr");
+    strata::train::StepOutput out{.loss = static_cast<double>(l.total.item())};
+    if (!std::isfinite(out.loss)) return out;  // the loop stops the run, naming the step
     const ScheduledAdamW::Update u = opt.step(l.total);
     const double decay = ema.current_decay();
     ema.update(model);
-    curve.push_back(loss);
-    strata::train::MetricRow row{{"loss", loss}, {"vid", static_cast<double>(l.vid.item())},
-                                 {"act", static_cast<double>(l.act.item())}};
-    if (cfg.latent) row.emplace_back("lat", static_cast<double>(l.lat.item()));
-    row.emplace_back("lr", u.lr);
-    row.emplace_back("grad_norm", u.grad_norm);
-    row.emplace_back("ema_decay", decay);
-    log.log(step, "train", row);
-    if (bar) bar->update(1, {{"loss", loss}, {"act", static_cast<double>(l.act.item())}});
-    if (step + 1 - first == kProjectAfter && step + 1 < steps) {
-      // Issue 7: "it prints a projected total after 20 steps".
-      const double per_step = elapsed() / static_cast<double>(kProjectAfter);
-      // The evaluations still to come: every eval_every steps before the last, and the final one.
-      const int64_t evals = 1 + (o.eval_every > 0 ? (steps - 1) / o.eval_every - (step + 1) / o.eval_every : 0);
-      const double total = per_step * static_cast<double>(steps - first) + eval_seconds * static_cast<double>(evals);
-      std::cerr << kWho << ": " << kProjectAfter << " steps took " << elapsed() << " s (" << per_step
-                << " s/step); projected total " << total << " s for the " << steps - first << " steps of this run"
-                << " and its " << evals << " remaining evaluation(s)\n";
-    }
-    if (o.eval_every > 0 && (step + 1) % o.eval_every == 0 && step + 1 < steps) run_eval(step + 1);
-    if (o.checkpoint_every > 0 && (step + 1) % o.checkpoint_every == 0 && step + 1 < steps) {
-      save(step + 1);
-      saved_at = step + 1;
-    }
-    if (o.on_step) o.on_step(step + 1);
-  }
-  if (bar) bar->finish();
-  result.seconds = elapsed();
-  result.steps = step;
-  result.loss_head = run_folder::curve_mean(curve, true, 10);
-  result.loss_tail = run_folder::curve_mean(curve, false, 10);
-  result.eval_end = step > first ? run_eval(step) : result.eval_start;
-  if (saved_at != step) save(step);
+    const double act = static_cast<double>(l.act.item());
+    out.metrics = {{"vid", static_cast<double>(l.vid.item())}, {"act", act}};
+    if (cfg.latent) out.metrics.emplace_back("lat", static_cast<double>(l.lat.item()));
+    out.metrics.emplace_back("lr", u.lr);
+    out.metrics.emplace_back("grad_norm", u.grad_norm);
+    out.metrics.emplace_back("ema_decay", decay);
+    out.shown = {{"act", act}};
+    return out;
+  };
+
+  // ---- train
+  const strata::train::LoopResult run = loop.run(step_fn, evaluate);
+  take_loop_result(result, run, evals);
+  if (run.stopped) return result;  // a checkpoint, no export
+  const int64_t step = run.steps, first = run.first_step;
 
   // ---- the artifact: the EMA weights
   result.artifact = (fs::path(o.out) / kWamRunArtifact).string();

@@ -124,7 +124,8 @@ class CheckpointFile {
 };
 
 // A folder of checkpoints "checkpoint-<step>.safetensors": saves, keeps the
-// last N, and finds the newest readable one for --resume auto.
+// last N, and lists them. What --resume does with them is the training
+// loop's resume policy (train::plan_resume in strata/train/loop.hpp).
 class CheckpointManager {
  public:
   explicit CheckpointManager(std::string dir, int keep_last = 3) : dir_(std::move(dir)), keep_(keep_last) {
@@ -161,7 +162,8 @@ class CheckpointManager {
     return out;
   }
 
-  // The newest checkpoint that opens cleanly, if any.
+  // The newest checkpoint that opens cleanly, if any (a query; the policy
+  // that says which ones it passed over is train::plan_resume).
   std::optional<std::string> latest() const {
     auto s = steps();
     for (auto it = s.rbegin(); it != s.rend(); ++it) {
@@ -173,14 +175,6 @@ class CheckpointManager {
       }
     }
     return std::nullopt;
-  }
-
-  // "--resume" values: "auto" (newest here, or none), "none", or a path.
-  std::optional<std::string> resolve_resume(const std::string& arg) const {
-    if (arg == "none" || arg.empty()) return std::nullopt;
-    if (arg == "auto") return latest();
-    check<IoError>(std::filesystem::exists(arg), "resume: no checkpoint at '", arg, "'");
-    return arg;
   }
 
   const std::string& dir() const { return dir_; }

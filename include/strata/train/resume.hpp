@@ -33,8 +33,8 @@ struct Resumable {
   optim::Optimizer<T>* optimizer = nullptr;
   optim::LRScheduler<T>* scheduler = nullptr;
   optim::EMA<T>* ema = nullptr;
-  std::vector<std::pair<std::string, Generator*>> generators;
-  std::optional<LoaderState> loader;  // filled by the caller before capture, read after restore
+  std::vector<std::pair<std::string, Generator*>> generators{};
+  std::optional<LoaderState> loader{};  // filled by the caller before capture, read after restore
   int64_t step = 0;
   nlohmann::json config = nlohmann::json::object();
 };

@@ -1,0 +1,371 @@
+#pragma once
+// The one training loop: every Strata trainer is this loop with its own step
+// and evaluation plugged in. It owns what each trainer would otherwise write
+// again — resume, graceful stop, periodic checkpoints and evaluations,
+// metrics, the progress bar, the projected total time — so each of those is
+// right in one place.
+//
+//   train::Resumable<float> state{.model = &net, .optimizer = &opt, .scheduler = &sched};
+//   train::TrainLoop<float> loop({.name = "mlp", .steps = 1000, .checkpoint_dir = "run/checkpoints",
+//                                 .checkpoint_every = 100, .resume = "auto", .metrics = "run/metrics.jsonl"},
+//                                state, identity);
+//   train::bind_loader(loop, loader);                  // its position is saved and restored
+//   train::LoopResult r = loop.run(
+//       [&](int64_t step) { ...; return train::StepOutput{.loss = l, .metrics = {{"lr", lr}}}; },
+//       [&](int64_t step) { return train::MetricRow{{"loss", held_out_loss()}}; });  // optional
+//
+// The resume policy (the `resume` option, a trainer's --resume):
+//   none (or empty)  a fresh run. A checkpoint folder that already holds
+//                    checkpoints is an error naming the newest, so a good
+//                    checkpoint is never overwritten by mistake.
+//   auto             the newest checkpoint that opens. Every newer one that
+//                    does not is named with the reason it was skipped. A
+//                    folder whose checkpoints all fail to open is an error,
+//                    never a silent fresh start; an empty folder starts fresh
+//                    and says so.
+//   <path>           that file; an error when it does not open.
+// A restored checkpoint must carry this run's identity (everything that
+// changes the run's numbers: model, data, optimizer settings, seeds, and
+// whatever else the trainer puts in it); another identity is an error that
+// shows both. The identity is where a trainer records what a resume must
+// agree with (a precision, a world size): the loop compares it whole.
+//
+// A run is a function of its step hook and its state: batches drawn from the
+// bound loader (or from the step number) and every RNG in the Resumable, so
+// a run stopped at any step and resumed ends with the bits of one that never
+// stopped. SIGINT/SIGTERM (StopSignal) save a checkpoint at the next step
+// boundary and return with stopped = true.
+//
+// Ranks: only the rank whose RunRank::rank is 0 writes checkpoints and
+// metrics and prints; every rank resumes from the same file. The loop needs
+// no communication of its own; a data-parallel layer averages gradients
+// inside the step hook and, through `after_checkpoint`, lets the other ranks
+// wait until rank 0's file is in place.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <iostream>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "../core/error.hpp"
+#include "../io/checkpoint.hpp"
+#include "loader.hpp"
+#include "metrics.hpp"
+#include "progress.hpp"
+#include "resume.hpp"
+#include "signals.hpp"
+
+namespace strata::train {
+
+// Which process of a data-parallel run this is (rank 0 alone writes and prints).
+struct RunRank {
+  int rank = 0;
+  int size = 1;
+  bool is_main() const { return rank == 0; }
+};
+
+struct LoopOptions {
+  std::string name = "train";   // how messages begin ("geolam_lam train: resumed from ...")
+  std::string label{};          // the progress bar's label; empty: name
+  int64_t steps = 0;            // the step the run ends at (a resumed run continues to it)
+  std::string checkpoint_dir{}; // empty: no checkpoints (then resume must be none, and a stop loses the run)
+  int keep_checkpoints = 3;
+  int64_t checkpoint_every = 0; // 0: only at the end and when stopped
+  std::string resume = "none";  // none, auto or a checkpoint path (the policy above)
+  int64_t eval_every = 0;       // 0: at the start and the end only
+  std::string metrics{};        // JSON Lines file of train and eval rows; empty: none (appended to on resume)
+  bool progress = true;         // the progress bar on stderr
+  int64_t log_every = 100;      // progress lines when stderr is not a terminal
+  int64_t project_after = 20;   // print the projected total after this many steps (0: never)
+  RunRank rank{};
+  std::ostream* log = nullptr;  // messages; default std::cerr
+  std::function<void(int64_t steps_done)> on_step{};  // after every step (tests, drivers)
+  std::function<void()> after_checkpoint{};           // on every rank, after each checkpoint is written
+};
+
+// What one step reports: its loss (before the update; a non-finite loss
+// stops the run with an error) and the rest of its train row.
+struct StepOutput {
+  double loss = 0;
+  MetricRow metrics{};           // logged after "loss"
+  Progress::Metrics shown{};     // on the progress bar after "loss"
+};
+
+using StepHook = std::function<StepOutput(int64_t step)>;
+// The held-out evaluation at `step`; its row is logged as split "eval" (an
+// empty row logs nothing).
+using EvalHook = std::function<MetricRow(int64_t step)>;
+
+// The mean of the first (head) or last (tail) n values; NaN when empty.
+inline double head_mean(const std::vector<double>& v, std::size_t n) {
+  n = std::min(n, v.size());
+  if (n == 0) return std::numeric_limits<double>::quiet_NaN();
+  double s = 0;
+  for (std::size_t i = 0; i < n; ++i) s += v[i];
+  return s / static_cast<double>(n);
+}
+inline double tail_mean(const std::vector<double>& v, std::size_t n) {
+  n = std::min(n, v.size());
+  if (n == 0) return std::numeric_limits<double>::quiet_NaN();
+  double s = 0;
+  for (std::size_t i = v.size() - n; i < v.size(); ++i) s += v[i];
+  return s / static_cast<double>(n);
+}
+
+struct LoopResult {
+  int64_t first_step = 0;       // where this invocation began (0, or the resumed step)
+  int64_t steps = 0;            // steps done in total (a resumed run counts the earlier ones)
+  bool stopped = false;         // a signal stopped the run (a checkpoint was saved)
+  int signal = 0;
+  std::string resumed_from{};   // the checkpoint this invocation started from, if any
+  std::string checkpoint{};     // the last checkpoint written (or resumed from, when nothing ran)
+  double seconds = 0;           // wall time of this invocation's steps (with the periodic evaluations
+                                // and checkpoints; without the final ones)
+  std::vector<double> losses{}; // this invocation's per-step losses
+  double loss_head(std::size_t n = 10) const { return head_mean(losses, n); }
+  double loss_tail(std::size_t n = 10) const { return tail_mean(losses, n); }
+};
+
+// The resume decision for a checkpoint folder: the file to restore (none:
+// start fresh) and what was skipped on the way, by the policy above.
+struct ResumePlan {
+  std::optional<std::string> path;
+  std::vector<std::string> skipped;  // "'<file>': <why>", newest first
+};
+
+inline ResumePlan plan_resume(const io::CheckpointManager& manager, const std::string& resume) {
+  const std::vector<int64_t> steps = manager.steps();
+  ResumePlan plan;
+  if (resume.empty() || resume == "none") {
+    check<IoError>(steps.empty(), "checkpoint folder '", manager.dir(), "' already holds checkpoints (newest: '",
+                   manager.path_for(steps.empty() ? 0 : steps.back()),
+                   "'); resume that run with --resume auto, or write this one elsewhere");
+    return plan;
+  }
+  auto opens = [](const std::string& path, std::string& why) {
+    try {
+      io::CheckpointFile f(path);
+      return true;
+    } catch (const std::exception& e) {
+      why = e.what();
+      return false;
+    }
+  };
+  std::string why;
+  if (resume != "auto") {
+    check<IoError>(std::filesystem::is_regular_file(resume), "resume: no checkpoint file at '", resume, "'");
+    check<IoError>(opens(resume, why), "resume: checkpoint '", resume, "' cannot be read (", why, ")");
+    plan.path = resume;
+    return plan;
+  }
+  for (auto it = steps.rbegin(); it != steps.rend(); ++it) {
+    const std::string path = manager.path_for(*it);
+    if (opens(path, why)) {
+      plan.path = path;
+      return plan;
+    }
+    plan.skipped.push_back("'" + path + "': " + why);
+  }
+  if (!plan.skipped.empty()) {
+    std::string all;
+    for (const auto& s : plan.skipped) all += "\n  " + s;
+    throw IoError("resume: no checkpoint in '" + manager.dir() + "' can be read, so the run cannot continue; " +
+                  "move them away (or pass --resume none with another folder) to start fresh:" + all);
+  }
+  return plan;
+}
+
+template <class T>
+class TrainLoop {
+ public:
+  // `state` holds what a checkpoint saves and restores; `identity` is what a
+  // resumed checkpoint must agree with (it becomes state.config).
+  TrainLoop(LoopOptions options, Resumable<T>& state, nlohmann::json identity)
+      : o_(std::move(options)), state_(state), identity_(std::move(identity)) {
+    check<ValueError>(o_.steps >= 0, "TrainLoop: steps must be >= 0, got ", o_.steps);
+    check<ValueError>(o_.checkpoint_every >= 0 && o_.eval_every >= 0, "TrainLoop: checkpoint_every and eval_every "
+                      "must be >= 0");
+    check<ValueError>(o_.log_every >= 1, "TrainLoop: log_every must be at least 1, got ", o_.log_every);
+    check<ValueError>(o_.rank.rank >= 0 && o_.rank.rank < o_.rank.size, "TrainLoop: rank ", o_.rank.rank,
+                      " is outside a world of ", o_.rank.size);
+    check<ValueError>(!o_.checkpoint_dir.empty() || o_.resume.empty() || o_.resume == "none",
+                      "TrainLoop: resume '", o_.resume, "' needs a checkpoint folder");
+    if (!o_.log) o_.log = &std::cerr;
+    if (o_.label.empty()) o_.label = o_.name;
+    state_.config = identity_;
+    if (!o_.checkpoint_dir.empty()) manager_.emplace(o_.checkpoint_dir, o_.keep_checkpoints);
+  }
+
+  // Where the loader's position comes from and goes back to (both optional:
+  // a run that draws its batches from the step number needs neither).
+  void set_loader(std::function<LoaderState()> get, std::function<void(const LoaderState&)> set) {
+    loader_state_ = std::move(get);
+    restore_loader_ = std::move(set);
+  }
+
+  // Resolves the resume option and restores the state; returns the step the
+  // run continues from. run() calls it when the caller has not.
+  int64_t resume() {
+    if (resumed_) return step_;
+    resumed_ = true;
+    if (!manager_) return step_ = 0;
+    const ResumePlan plan = plan_resume(*manager_, o_.resume);
+    for (const auto& s : plan.skipped) say() << o_.name << ": skipping checkpoint " << s << "\n";
+    if (!plan.path) {
+      if (o_.resume == "auto") say() << o_.name << ": no checkpoint in '" << manager_->dir() << "', starting fresh\n";
+      return step_ = 0;
+    }
+    const std::string& path = *plan.path;
+    try {
+      restore(io::CheckpointFile(path), state_);
+    } catch (const std::exception& e) {
+      throw IoError("resume: '" + path + "': " + e.what());
+    }
+    check<IoError>(state_.config == identity_, "resume: '", path, "' was written by a run with other settings ",
+                   state_.config.dump(), "; this run is ", identity_.dump());
+    if (restore_loader_) {
+      check<IoError>(state_.loader.has_value(), "resume: '", path, "' has no data-loader state");
+      restore_loader_(*state_.loader);
+    }
+    resumed_from_ = path;
+    say() << o_.name << ": resumed from '" << path << "' at step " << state_.step << "\n";
+    return step_ = state_.step;
+  }
+
+  LoopResult run(const StepHook& step_fn, const EvalHook& eval_fn = {}) {
+    check<ValueError>(static_cast<bool>(step_fn), "TrainLoop::run: the step hook is empty");
+    resume();
+    const bool main = o_.rank.is_main();
+    LoopResult r;
+    r.first_step = step_;
+    r.resumed_from = r.checkpoint = resumed_from_;
+    std::optional<MetricsLogger> log;
+    if (main && !o_.metrics.empty()) log.emplace(MetricsOptions{.jsonl = o_.metrics, .append = step_ > 0});
+
+    double eval_seconds = 0;
+    auto evaluate = [&](int64_t at) {
+      if (!eval_fn) return;
+      const auto t = std::chrono::steady_clock::now();
+      const MetricRow row = eval_fn(at);
+      eval_seconds = seconds_since(t);
+      if (log && !row.empty()) log->log(at, "eval", row);
+    };
+    int64_t saved_at = -1;
+    auto save = [&](int64_t at) {
+      if (!manager_) return;
+      state_.step = at;
+      if (loader_state_) state_.loader = loader_state_();
+      if (main) r.checkpoint = manager_->save(at, capture(state_));
+      if (o_.after_checkpoint) o_.after_checkpoint();
+      saved_at = at;
+    };
+
+    evaluate(step_);
+    StopSignal stop;
+    std::optional<Progress> bar;
+    if (main && o_.progress && step_ < o_.steps)
+      bar.emplace(o_.steps, ProgressOptions{.desc = o_.label, .every = o_.log_every, .initial = step_});
+    const auto t0 = std::chrono::steady_clock::now();
+    for (; step_ < o_.steps; ++step_) {
+      if (stop.requested()) {
+        save(step_);
+        if (bar) bar->finish();
+        if (main) {
+          if (manager_)
+            say() << o_.name << ": stopped at step " << step_ << "; checkpoint '" << r.checkpoint
+                  << "' (continue with --resume auto)\n";
+          else
+            say() << o_.name << ": stopped at step " << step_ << " (no checkpoint folder: the run cannot resume)\n";
+        }
+        r.stopped = true;
+        r.signal = stop.signal();
+        r.steps = step_;
+        r.seconds = seconds_since(t0);
+        return r;
+      }
+      StepOutput out = step_fn(step_);
+      check<ValueError>(std::isfinite(out.loss), o_.name, ": the loss is not finite at step ", step_,
+                        " (", out.loss, "); lower the learning rate");
+      r.losses.push_back(out.loss);
+      if (log) {
+        MetricRow row{{"loss", out.loss}};
+        row.insert(row.end(), out.metrics.begin(), out.metrics.end());
+        log->log(step_, "train", row);
+      }
+      if (bar) {
+        Progress::Metrics shown{{"loss", out.loss}};
+        shown.insert(shown.end(), out.shown.begin(), out.shown.end());
+        bar->update(1, shown);
+      }
+      const int64_t done = step_ + 1;
+      if (main && o_.project_after > 0 && done - r.first_step == o_.project_after && done < o_.steps)
+        project(seconds_since(t0), r.first_step, done, eval_seconds, eval_fn != nullptr);
+      if (o_.eval_every > 0 && done % o_.eval_every == 0 && done < o_.steps) evaluate(done);
+      if (o_.checkpoint_every > 0 && done % o_.checkpoint_every == 0 && done < o_.steps) save(done);
+      if (o_.on_step) o_.on_step(done);
+    }
+    if (bar) bar->finish();
+    r.seconds = seconds_since(t0);
+    const bool ran = step_ > r.first_step;
+    if (ran) evaluate(step_);
+    // The end state is saved unless it already is: by the last periodic save,
+    // or as the checkpoint this invocation resumed from and did not move past.
+    if (saved_at != step_ && (ran || resumed_from_.empty())) save(step_);
+    r.steps = step_;
+    return r;
+  }
+
+  int64_t step() const { return step_; }
+  const LoopOptions& options() const { return o_; }
+  const std::optional<io::CheckpointManager>& checkpoints() const { return manager_; }
+
+ private:
+  // Rank 0's messages; the other ranks' go nowhere (a stream without a buffer writes nothing).
+  std::ostream& say() const {
+    static std::ostream nowhere(nullptr);
+    return o_.rank.is_main() ? *o_.log : nowhere;
+  }
+  static double seconds_since(std::chrono::steady_clock::time_point t) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+  }
+  // The projected wall time of this invocation, from the first steps and the
+  // last evaluation's time times the evaluations still to come.
+  void project(double elapsed, int64_t first, int64_t done, double eval_seconds, bool evaluates) const {
+    const double per_step = elapsed / static_cast<double>(done - first);
+    const int64_t evals =
+        evaluates ? 1 + (o_.eval_every > 0 ? (o_.steps - 1) / o_.eval_every - done / o_.eval_every : 0) : 0;
+    const double total = per_step * static_cast<double>(o_.steps - first) + eval_seconds * static_cast<double>(evals);
+    say() << o_.name << ": " << done - first << " steps took " << elapsed << " s (" << per_step
+          << " s/step); projected total " << total << " s for the " << o_.steps - first << " steps of this run";
+    if (evaluates) say() << " and its " << evals << " remaining evaluation(s)";
+    say() << "\n";
+  }
+
+  LoopOptions o_;
+  Resumable<T>& state_;
+  nlohmann::json identity_;
+  std::optional<io::CheckpointManager> manager_;
+  std::function<LoaderState()> loader_state_;
+  std::function<void(const LoaderState&)> restore_loader_;
+  bool resumed_ = false;
+  int64_t step_ = 0;
+  std::string resumed_from_;
+};
+
+// Binds a Sampler or a Prefetcher (anything with state() and set_state()) as
+// the loop's loader.
+template <class T, class Loader>
+void bind_loader(TrainLoop<T>& loop, Loader& loader) {
+  loop.set_loader([&loader] { return loader.state(); }, [&loader](const LoaderState& s) { loader.set_state(s); });
+}
+
+}  // namespace strata::train
