@@ -106,6 +106,25 @@ endif()
 # ---------------------------------------------------------------- subdirectories
 # The GeoLAM example library (geolam::common, geolam::video) comes first: the
 # example programs and their tests (in tests/) both link it.
+# strata::precompiled: the float and double instantiations of the tensor core,
+# autograd, ops and attention (include/strata/precompiled/instantiations.inc),
+# compiled once. What links it compiles with STRATA_PRECOMPILED=1, which
+# declares those instantiations extern (strata/precompiled/extern.hpp); the
+# headers stay header-only for everyone else. It is compiled with the flags of
+# strata's own targets (-march=native unless STRATA_PORTABLE): a program
+# compiled for another instruction set fails to link (precompiled/isa_tag.hpp).
+option(STRATA_PRECOMPILED_LIBRARY
+       "Build strata::precompiled and link strata's own tests, examples and benchmarks to it"
+       ${PROJECT_IS_TOP_LEVEL})
+if(STRATA_PRECOMPILED_LIBRARY)
+  include(StrataTargetOptions)
+  add_library(strata_precompiled STATIC src/precompiled/float.cpp src/precompiled/double.cpp)
+  add_library(strata::precompiled ALIAS strata_precompiled)
+  set_target_properties(strata_precompiled PROPERTIES EXPORT_NAME precompiled POSITION_INDEPENDENT_CODE ON)
+  target_link_libraries(strata_precompiled PUBLIC strata PRIVATE strata_dev)
+  target_compile_definitions(strata_precompiled INTERFACE STRATA_PRECOMPILED=1)
+endif()
+
 if((STRATA_BUILD_EXAMPLES OR STRATA_BUILD_TESTS) AND EXISTS "${PROJECT_SOURCE_DIR}/examples/geolam/geolam.cmake")
   include("${PROJECT_SOURCE_DIR}/examples/geolam/geolam.cmake")
 endif()

@@ -49,4 +49,8 @@ endif()
 # strata_target_options(<target>): link strata::strata and the project settings.
 function(strata_target_options target)
   target_link_libraries(${target} PRIVATE strata::strata strata_dev)
+  # The compiled float/double instantiations, when built (STRATA_PRECOMPILED_LIBRARY).
+  if(TARGET strata_precompiled)
+    target_link_libraries(${target} PRIVATE strata::precompiled)
+  endif()
 endfunction()

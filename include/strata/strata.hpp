@@ -32,3 +32,9 @@
 #include "attention.hpp"
 #include "nn.hpp"
 #include "optim.hpp"
+
+// Linking strata::precompiled (STRATA_PRECOMPILED=1): the float and double
+// instantiations come compiled from the library.
+#if defined(STRATA_PRECOMPILED) && STRATA_PRECOMPILED
+#include "precompiled/extern.hpp"
+#endif

@@ -1,0 +1,186 @@
+#!/usr/bin/env python3
+"""Writes include/strata/precompiled/instantiations.inc: the list of function
+templates that the precompiled library (target strata::precompiled) compiles
+once for float and double, and that a program linking it declares extern.
+
+    scripts/precompiled_list.py          rewrite the list
+    scripts/precompiled_list.py --check  exit 1 if the list is not what the headers say (CI)
+
+It reads the headers named in HEADERS and takes every namespace-scope
+function template whose only template parameter is `class T` (a line
+`template <class T>` at column 0, then the declaration up to its body).
+Default arguments are dropped (an explicit instantiation may not repeat
+them) and T becomes STRATA_T, so the file can be included once per type.
+Templates listed in SKIP are left to implicit instantiation (see there why).
+"""
+import os
+import re
+import sys
+
+ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+INC = os.path.join(ROOT, "include", "strata")
+OUT = os.path.join(INC, "precompiled", "instantiations.inc")
+
+# Headers whose templates are precompiled: the tensor core, autograd, the ops
+# and attention (precompiled/extern.hpp includes each of them). nn modules and optimizers are class templates with their
+# bodies in the class (implicitly inline, so instantiated wherever used).
+HEADERS = [
+    "core/factories.hpp",
+    "autograd/engine.hpp",
+    "ops/activation.hpp",
+    "ops/dropout.hpp",
+    "ops/elementwise.hpp",
+    "ops/gemm.hpp",
+    "ops/index.hpp",
+    "ops/inplace.hpp",
+    "ops/join.hpp",
+    "ops/linalg.hpp",
+    "ops/loss.hpp",
+    "ops/norm.hpp",
+    "ops/reduce.hpp",
+    "ops/shape.hpp",
+    "ops/softmax.hpp",
+    "attention/flash.hpp",
+    "attention/reference.hpp",
+    "attention/sdpa.hpp",
+]
+
+# name -> why it stays implicit
+SKIP = {
+    "mask_as": "instantiated for the mask's target type, not only float and double",
+}
+
+TEMPLATE = re.compile(r"^template <class T>\s*$")
+NS_OPEN = re.compile(r"^namespace ([\w:]+) \{")
+NS_CLOSE = re.compile(r"^\}\s*// namespace ([\w:]+)")
+
+
+def strip_defaults(params):
+    """Removes ' = default' from each top-level parameter."""
+    out, depth, i, skipping = [], 0, 0, False
+    while i < len(params):
+        c = params[i]
+        if c in "(<{[":
+            depth += 1
+        elif c in ")>}]":
+            depth -= 1
+        if depth == 0 and c == "=" and not skipping and params[i - 1] == " " and params[i + 1] == " ":
+            skipping = True
+            out.pop()  # the space before '='
+            i += 1
+            continue
+        if depth == 0 and c == ",":
+            skipping = False
+        if not skipping:
+            out.append(c)
+        i += 1
+    return "".join(out)
+
+
+def split_signature(sig):
+    """'Tensor<T> name(params)' -> (head, name, params), or None."""
+    # the parameter list: the last top-level (...) group
+    depth, start = 0, None
+    for i, c in enumerate(sig):
+        if c == "(":
+            if depth == 0:
+                start = i
+            depth += 1
+        elif c == ")":
+            depth -= 1
+            if depth == 0:
+                end = i
+    if start is None:
+        return None
+    head, params, tail = sig[:start], sig[start + 1:end], sig[end + 1:].strip()
+    m = re.match(r"^(.*[\s&*>])((?:operator\S+)|\w+)$", head.strip())
+    if not m:
+        return None
+    return m.group(1).strip(), m.group(2), params, tail
+
+
+def entries(rel):
+    lines = open(os.path.join(INC, rel)).read().split("\n")
+    ns, out = [], []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        m = NS_OPEN.match(line)
+        if m:
+            ns.append(m.group(1))
+        elif NS_CLOSE.match(line) and ns:
+            ns.pop()
+        if TEMPLATE.match(line):
+            sig, j = "", i + 1
+            while j < len(lines):
+                s = lines[j].split("//")[0].rstrip()
+                sig += " " + s.strip()
+                if s.endswith("{") or s.endswith(";"):
+                    break
+                j += 1
+            sig = sig.strip()
+            i = j
+            if not sig.endswith("{") or re.match(r"^(using|struct|class|inline constexpr|concept|constexpr)\b", sig):
+                i += 1
+                continue
+            sig = sig[:-1].strip()
+            parts = split_signature(sig)
+            if parts is None or "requires" in sig or parts[0].startswith("auto") or parts[0] == "":
+                i += 1
+                continue
+            head, name, params, tail = parts
+            if name in SKIP or tail not in ("",):
+                i += 1
+                continue
+            decl = f"{head} {name}<T>({strip_defaults(params)})"
+            decl = re.sub(r"\bT\b", "STRATA_T", decl)
+            decl = re.sub(r"\s+", " ", decl)
+            out.append(("::".join(ns), decl))
+        i += 1
+    return out
+
+
+def render():
+    text = [
+        "// Generated by scripts/precompiled_list.py from the headers it names; do not edit.",
+        "// The function templates the precompiled library (strata::precompiled) compiles for",
+        "// float and double. Included with STRATA_T set to each type and STRATA_INSTANTIATE",
+        "// set to `template` (the library) or `extern template` (a program that links it):",
+        "// see precompiled/extern.hpp.",
+        "",
+    ] + [f'#include "../{rel}"' for rel in HEADERS]
+    for rel in HEADERS:
+        es = entries(rel)
+        if not es:
+            continue
+        text.append("")
+        text.append(f"// {rel}")
+        current = None
+        for ns, decl in es:
+            if ns != current:
+                if current is not None:
+                    text.append("}")
+                text.append(f"namespace {ns} {{")
+                current = ns
+            text.append(f"STRATA_INSTANTIATE {decl};")
+        text.append("}")
+    return "\n".join(text) + "\n"
+
+
+def main():
+    text = render()
+    if "--check" in sys.argv[1:]:
+        have = open(OUT).read() if os.path.exists(OUT) else ""
+        if have != text:
+            print(f"{os.path.relpath(OUT, ROOT)} is stale: run scripts/precompiled_list.py", file=sys.stderr)
+            return 1
+        return 0
+    os.makedirs(os.path.dirname(OUT), exist_ok=True)
+    with open(OUT, "w") as f:
+        f.write(text)
+    print(f"{os.path.relpath(OUT, ROOT)}: {text.count('STRATA_INSTANTIATE ')} templates")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
