@@ -40,6 +40,7 @@ HEADERS = [
     "ops/reduce.hpp",
     "ops/shape.hpp",
     "ops/softmax.hpp",
+    "ops/sum.hpp",
     "attention/flash.hpp",
     "attention/reference.hpp",
     "attention/sdpa.hpp",

@@ -24,7 +24,7 @@ extern "C" {
 #include <string>
 #include <vector>
 
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 
 namespace video_test {
 

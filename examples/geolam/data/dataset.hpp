@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 
 #include "../world/human.hpp"
 #include "../world/render.hpp"

@@ -36,7 +36,7 @@
 #include <vector>
 
 #include <strata/core/error.hpp>
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 #include <strata/io/file.hpp>
 #include <strata/io/safetensors.hpp>
 

@@ -55,7 +55,7 @@ extern "C" {
 #include <utility>
 #include <vector>
 
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 
 namespace geolam {
 

@@ -24,7 +24,7 @@
 
 #include <strata/core/factories.hpp>
 #include <strata/core/parallel.hpp>
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 
 #include "geolam/teacher/clips.hpp"
 #include "geolam/teacher/degrade.hpp"

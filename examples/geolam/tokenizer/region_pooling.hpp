@@ -25,7 +25,7 @@
 #include <string>
 #include <vector>
 
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 #include <strata/sparse.hpp>
 
 namespace geolam {

@@ -21,7 +21,7 @@
 #include <vector>
 
 #include <strata/core/parallel.hpp>
-#include <strata/core/tensor_class.hpp>
+#include <strata/core/tensor.hpp>
 
 #include "scene.hpp"
 #include "texture.hpp"

@@ -27,7 +27,7 @@
 #include <utility>
 #include <vector>
 
-#include <strata/core/tensor.hpp>
+#include <strata/ops/tensor_ops.hpp>
 
 #include "render.hpp"
 #include "robot.hpp"

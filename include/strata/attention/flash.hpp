@@ -38,7 +38,7 @@
 #include "../autograd/node.hpp"
 #include "../core/factories.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 #include "../ops/reduce.hpp"
 #include "options.hpp"
 #include "tile_kernels.hpp"

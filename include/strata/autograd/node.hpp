@@ -15,7 +15,7 @@
 
 #include "../core/iterate.hpp"
 #include "../core/profiler.hpp"
-#include "../core/tensor_class.hpp"
+#include "../core/tensor.hpp"
 #include "grad_mode.hpp"
 
 namespace strata::autograd {

@@ -6,8 +6,8 @@
 #include <cstring>
 #include <vector>
 
-#include "../ops/kernels.hpp"
 #include "generator.hpp"
+#include "kernels.hpp"
 #include "parallel.hpp"
 #include "tensor.hpp"
 

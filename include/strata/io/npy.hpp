@@ -23,7 +23,7 @@
 
 #include "../core/error.hpp"
 #include "../core/shape.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 #include "file.hpp"
 #include "file_dtype.hpp"
 

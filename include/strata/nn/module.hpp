@@ -19,7 +19,7 @@
 #include <vector>
 
 #include "../autograd/grad_mode.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 
 namespace strata::nn {
 

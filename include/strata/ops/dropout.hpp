@@ -8,7 +8,7 @@
 #include "../autograd/node.hpp"
 #include "../core/generator.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "tensor_ops.hpp"
 #include "elementwise.hpp"
 
 namespace strata {

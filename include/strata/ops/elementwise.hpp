@@ -7,8 +7,9 @@
 
 #include "../autograd/node.hpp"
 #include "../core/tensor.hpp"
-#include "kernels.hpp"
-#include "reduce.hpp"
+#include "../core/kernels.hpp"
+#include "inplace.hpp"
+#include "sum.hpp"
 
 namespace strata {
 

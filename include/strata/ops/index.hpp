@@ -11,9 +11,9 @@
 
 #include "../autograd/node.hpp"
 #include "../core/factories.hpp"
-#include "../core/tensor.hpp"
+#include "tensor_ops.hpp"
 #include "join.hpp"
-#include "kernels.hpp"
+#include "../core/kernels.hpp"
 
 namespace strata {
 

@@ -4,7 +4,8 @@
 // bumps the storage version so a saved tensor changed behind autograd's back
 // is caught at backward.
 #include "../autograd/grad_mode.hpp"
-#include "kernels.hpp"
+#include "../core/kernels.hpp"
+#include "../core/tensor.hpp"
 
 namespace strata {
 

@@ -9,8 +9,8 @@
 #include <vector>
 
 #include "../autograd/node.hpp"
-#include "../core/tensor.hpp"
-#include "kernels.hpp"
+#include "tensor_ops.hpp"
+#include "../core/kernels.hpp"
 
 namespace strata {
 

@@ -9,7 +9,7 @@
 
 #include "../autograd/node.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "tensor_ops.hpp"
 #include "elementwise.hpp"
 #include "gemm.hpp"
 #include "reduce.hpp"

@@ -5,7 +5,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "../core/tensor.hpp"
+#include "tensor_ops.hpp"
 #include "elementwise.hpp"
 #include "reduce.hpp"
 #include "softmax.hpp"

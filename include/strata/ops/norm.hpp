@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "tensor_ops.hpp"
 #include "elementwise.hpp"
 #include "reduce.hpp"
 

@@ -9,7 +9,7 @@
 
 #include "../autograd/node.hpp"
 #include "../core/tensor.hpp"
-#include "kernels.hpp"
+#include "../core/kernels.hpp"
 
 namespace strata {
 

@@ -10,7 +10,7 @@
 
 #include "../autograd/node.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "tensor_ops.hpp"
 #include "elementwise.hpp"
 #include "reduce.hpp"
 

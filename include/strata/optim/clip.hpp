@@ -11,7 +11,7 @@
 #include "../autograd/grad_mode.hpp"
 #include "../core/factories.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 
 namespace strata::optim {
 

@@ -17,7 +17,7 @@
 
 #include "../autograd/grad_mode.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 #include "../nn/module.hpp"
 
 namespace strata::optim {

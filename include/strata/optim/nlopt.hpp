@@ -31,7 +31,7 @@
 #include "../autograd/grad_mode.hpp"
 #include "../core/error.hpp"
 #include "../core/factories.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 #include "../nn/module.hpp"
 
 namespace strata::optim {

@@ -19,6 +19,7 @@
 #include "../ops/reduce.hpp"
 #include "../ops/shape.hpp"
 #include "../ops/softmax.hpp"
+#include "../ops/sum.hpp"
 #include "../attention/flash.hpp"
 #include "../attention/reference.hpp"
 #include "../attention/sdpa.hpp"
@@ -173,13 +174,7 @@ STRATA_INSTANTIATE Tensor<STRATA_T> rms_norm<STRATA_T>(const Tensor<STRATA_T>& x
 }
 
 // ops/reduce.hpp
-namespace strata::detail {
-STRATA_INSTANTIATE ReducePlan plan_reduce<STRATA_T>(const Tensor<STRATA_T>& x, const std::vector<bool>& mask, bool keepdim);
-STRATA_INSTANTIATE RowsPlan plan_rows<STRATA_T>(const Tensor<STRATA_T>& x, const std::vector<bool>& mask);
-STRATA_INSTANTIATE Tensor<STRATA_T> unreduce<STRATA_T>(const Tensor<STRATA_T>& g, const Shape& kept_shape, const Shape& in_shape);
-}
 namespace strata {
-STRATA_INSTANTIATE Tensor<STRATA_T> sum<STRATA_T>(const Tensor<STRATA_T>& x, Axes axes, bool keepdim);
 STRATA_INSTANTIATE Tensor<STRATA_T> mean<STRATA_T>(const Tensor<STRATA_T>& x, Axes axes, bool keepdim);
 STRATA_INSTANTIATE Tensor<STRATA_T> var<STRATA_T>(const Tensor<STRATA_T>& x, Axes axes, bool keepdim, int64_t correction);
 STRATA_INSTANTIATE Tensor<STRATA_T> max<STRATA_T>(const Tensor<STRATA_T>& x, Axes axes, bool keepdim);
@@ -193,7 +188,6 @@ STRATA_INSTANTIATE std::pair<Tensor<STRATA_T>, Shape> rows_along<STRATA_T>(const
 namespace strata {
 STRATA_INSTANTIATE Tensor<int64_t> argmax<STRATA_T>(const Tensor<STRATA_T>& x, int64_t axis, bool keepdim);
 STRATA_INSTANTIATE Tensor<STRATA_T> median<STRATA_T>(const Tensor<STRATA_T>& x, int64_t axis, bool keepdim);
-STRATA_INSTANTIATE Tensor<STRATA_T> sum_to<STRATA_T>(const Tensor<STRATA_T>& x, const Shape& shape);
 }
 
 // ops/shape.hpp
@@ -207,6 +201,17 @@ STRATA_INSTANTIATE Tensor<STRATA_T> slice_backward<STRATA_T>(const Tensor<STRATA
 namespace strata {
 STRATA_INSTANTIATE Tensor<STRATA_T> softmax<STRATA_T>(const Tensor<STRATA_T>& x, int64_t axis);
 STRATA_INSTANTIATE Tensor<STRATA_T> log_softmax<STRATA_T>(const Tensor<STRATA_T>& x, int64_t axis);
+}
+
+// ops/sum.hpp
+namespace strata::detail {
+STRATA_INSTANTIATE ReducePlan plan_reduce<STRATA_T>(const Tensor<STRATA_T>& x, const std::vector<bool>& mask, bool keepdim);
+STRATA_INSTANTIATE RowsPlan plan_rows<STRATA_T>(const Tensor<STRATA_T>& x, const std::vector<bool>& mask);
+STRATA_INSTANTIATE Tensor<STRATA_T> unreduce<STRATA_T>(const Tensor<STRATA_T>& g, const Shape& kept_shape, const Shape& in_shape);
+}
+namespace strata {
+STRATA_INSTANTIATE Tensor<STRATA_T> sum<STRATA_T>(const Tensor<STRATA_T>& x, Axes axes, bool keepdim);
+STRATA_INSTANTIATE Tensor<STRATA_T> sum_to<STRATA_T>(const Tensor<STRATA_T>& x, const Shape& shape);
 }
 
 // attention/flash.hpp

@@ -22,7 +22,7 @@
 #include "../core/error.hpp"
 #include "../core/factories.hpp"
 #include "../core/shape.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 #include "cholmod_common.hpp"
 
 namespace strata {

@@ -22,7 +22,7 @@
 
 #include "../autograd/node.hpp"
 #include "../core/parallel.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 #include "sparse_matrix.hpp"
 
 namespace strata {

@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "../core/error.hpp"
-#include "../core/tensor.hpp"
+#include "../ops/tensor_ops.hpp"
 
 namespace strata::train {
 

@@ -16,7 +16,7 @@
 
 #include "../core/factories.hpp"
 #include "../ops/elementwise.hpp"
-#include "engine.hpp"
+#include "../autograd/engine.hpp"
 
 namespace strata {
 

@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "../autograd/node.hpp"
-#include "tensor_class.hpp"
+#include "../core/tensor.hpp"
+#include "node.hpp"
 
 namespace strata {
 namespace detail {

@@ -5,9 +5,9 @@
 #include <array>
 #include <cstdint>
 
-#include "../core/iterate.hpp"
-#include "../core/parallel.hpp"
-#include "../core/tensor_class.hpp"
+#include "iterate.hpp"
+#include "parallel.hpp"
+#include "tensor.hpp"
 
 namespace strata::detail {
 
