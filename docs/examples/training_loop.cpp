@@ -1,4 +1,4 @@
-// The guide's training-loop example (docs/training-loop.md): a small MLP
+// The guide's training-loop example (docs/guide/training-loop.md): a small MLP
 // fitted to y = exp(-x²/2) on strata::train::TrainLoop, stopped by SIGINT half
 // way, resumed with resume = "auto", and checked to end where one
 // uninterrupted run ends. ctest runs it; it exits non-zero if any of that fails.
@@ -34,7 +34,7 @@ Fit fit(const fs::path& dir, const std::string& resume, int64_t stop_after) {
   const Tensor<float> x = rand<float>({256, 1}, data) * 6.0f - 3.0f;
   const Tensor<float> y = exp(x * x * -0.5f);  // a bump: y = exp(-x²/2)
   Mlp net(init);
-  optim::AdamW<float> opt(net.parameters(), {.lr = 1e-2});
+  optim::AdamW<float> opt(net.parameters(), 1e-2);
   optim::LRScheduler<float> sched(opt, optim::CosineWarmup(20, 400));
   train::Sampler sampler(256, {.batch_size = 32, .shuffle = true, .seed = 2});
 

@@ -491,3 +491,24 @@ TEST(Autograd, IntegerTensorsWorkWithoutAutograd) {
   EXPECT_EQ((m + a).to_vector(), (std::vector<int64_t>{2, 4, 6, 5, 7, 9}));
   EXPECT_EQ(strata::sum(m, 0).to_vector(), (std::vector<int64_t>{5, 7, 9}));
 }
+
+// ---------------------------------------------------------------- retain_grad
+TEST(Autograd, RetainGradKeepsANonLeafsGradientAndOtherNonLeavesSayToAskForIt) {
+  TD x = vec({1.0, 2.0, 3.0}).requires_grad_();
+  TD y = x * x;   // a non-leaf, used twice below: its gradient sums both paths
+  TD z = y * 3.0;
+  TD loss = strata::sum(z + y);
+  y.retain_grad();
+  EXPECT_TRUE(y.retains_grad());
+  loss.backward();
+  expect_values(y.grad(), {4.0, 4.0, 4.0});     // d loss / d y = 3 + 1
+  expect_values(x.grad(), {8.0, 16.0, 24.0});   // 4 · 2x
+  EXPECT_NE(error_of([&] { (void)z.grad(); }).find("retain_grad()"), std::string::npos);
+  // The retained gradient is its own copy, not a tensor the graph passed on.
+  y.grad().add_(1.0);
+  expect_values(x.grad(), {8.0, 16.0, 24.0});
+  // A leaf keeps its gradient anyway; a tensor without grad cannot retain one.
+  TD leaf = vec({1.0}).requires_grad_();
+  EXPECT_TRUE(leaf.retain_grad().is_leaf());
+  EXPECT_NE(error_of([] { vec({1.0}).retain_grad(); }).find("does not require grad"), std::string::npos);
+}

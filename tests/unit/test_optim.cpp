@@ -687,3 +687,20 @@ TEST(EMA, RejectsAnotherModule) {
   optim::EMA<double> ema(m, 0.9);
   EXPECT_THROW(ema.update(lin), Error);
 }
+
+// ------------------------------------------------------------------ the PyTorch habit: (params, lr)
+TEST(Optimizers, APlainLearningRateMeansTheDefaultsWithThatRate) {
+  // AdamW(params, lr) is AdamW(params, {.lr = lr}): PyTorch's weight decay 0.01 included.
+  Tensor<double> a = fresh_w(), b = fresh_w();
+  optim::AdamW opt_a(std::vector<Tensor<double>>{a}, 0.05);  // class template argument deduction works too
+  optim::AdamW<double> opt_b({b}, {.lr = 0.05});
+  expect_matches(opt_a, a, ref_adam(5, 0.05, 0.9, 0.999, 1e-8, 1e-2, true), 1e-12);
+  expect_matches(opt_b, b, ref_adam(5, 0.05, 0.9, 0.999, 1e-8, 1e-2, true), 1e-12);
+  Tensor<double> c = fresh_w();
+  optim::Adam<double> adam({c}, 0.05);
+  expect_matches(adam, c, ref_adam(5, 0.05, 0.9, 0.999, 1e-8, 0.0, false), 1e-12);
+  Tensor<double> d = fresh_w();
+  optim::SGD<double> sgd({d}, 0.1);
+  expect_matches(sgd, d, ref_sgd(5, 0.1, 0.0, 0.0, 0.0, false), 1e-12);
+  EXPECT_EQ(sgd.options().momentum, 0.0);
+}

@@ -20,24 +20,31 @@ Tensor<T> accumulate(const Tensor<T>& a, const Tensor<T>& b) {
   if (!a.defined()) return b;
   return a + b;
 }
-}  // namespace detail
 
+// Adds g to the gradient stored on `t` (a leaf, or a non-leaf that retains
+// its gradient). may_steal: g is not used after this (a leaf's incoming
+// gradient); a retained output's g still flows on through the graph.
 template <class T>
-Grads<T> AccumulateGrad<T>::apply(const Tensor<T>& g) {
-  Tensor<T> leaf(leaf_);
-  check<ShapeError>(g.shape() == leaf.shape(), "backward: gradient of shape ", g.shape(),
-                    " reached a leaf of shape ", leaf.shape());
-  Tensor<T> old = leaf.grad();
+void store_grad(Tensor<T> t, const Tensor<T>& g, bool may_steal) {
+  check<ShapeError>(g.shape() == t.shape(), "backward: gradient of shape ", g.shape(),
+                    " reached a tensor of shape ", t.shape());
+  Tensor<T> old(t.impl().grad);
   // The stored gradient never aliases a tensor of the graph: copy on first
   // arrival, unless nothing else can see g (this handle is its only one, it
   // is all of its own storage and has no history): then it is stored as it
   // is, as PyTorch steals such a gradient.
-  const bool sole = !is_grad_enabled() && !g.requires_grad() && g.impl_ptr().use_count() == 1 &&
+  const bool sole = may_steal && !is_grad_enabled() && !g.requires_grad() && g.impl_ptr().use_count() == 1 &&
                     g.storage().use_count() == 1 && g.offset() == 0 && g.is_contiguous() &&
                     g.storage()->nbytes() == static_cast<std::size_t>(g.numel()) * sizeof(T);
-  if (!old.defined()) leaf.set_grad(sole ? g : is_grad_enabled() ? g.clone() : g.detach().clone());
-  else if (is_grad_enabled()) leaf.set_grad(old + g);
-  else leaf.set_grad((old + g).detach());
+  if (!old.defined()) t.set_grad(sole ? g : is_grad_enabled() ? g.clone() : g.detach().clone());
+  else if (is_grad_enabled()) t.set_grad(old + g);
+  else t.set_grad((old + g).detach());
+}
+}  // namespace detail
+
+template <class T>
+Grads<T> AccumulateGrad<T>::apply(const Tensor<T>& g) {
+  detail::store_grad(Tensor<T>(leaf_), g, /*may_steal=*/true);
   return {};
 }
 
@@ -84,6 +91,7 @@ void run_backward(const Tensor<T>& root, const Tensor<T>& seed, BackwardOptions 
         bool prev = std::exchange(detail::in_backward_flag(), true);
         ~InBackward() { detail::in_backward_flag() = prev; }
       } in_backward;
+      if (auto out = n->retained_output.lock()) detail::store_grad(Tensor<T>(out), g, /*may_steal=*/false);
       grads = n->apply(g);
     }
     ran.push_back(n);
@@ -107,6 +115,17 @@ void run_backward(const Tensor<T>& root, const Tensor<T>& seed, BackwardOptions 
 }  // namespace strata::autograd
 
 namespace strata {
+
+template <class T>
+Tensor<T>& Tensor<T>::retain_grad() {
+  static_assert(is_differentiable_v<T>, "retain_grad: autograd needs a float or double tensor");
+  check(requires_grad(), "retain_grad: the tensor does not require grad, so no gradient reaches it");
+  if (!is_leaf()) {
+    impl().retains_grad = true;
+    grad_fn()->retained_output = impl_ptr();
+  }
+  return *this;
+}
 
 template <class T>
 void Tensor<T>::backward(autograd::BackwardOptions opt) const {

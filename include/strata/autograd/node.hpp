@@ -43,6 +43,9 @@ template <class T>
 struct Node {
   std::vector<std::shared_ptr<Node<T>>> next;  // one per input; null when that input needs no gradient
   uint64_t sequence_nr = next_sequence_nr();   // later ops run first in backward
+  // The output whose gradient backward() also stores (Tensor::retain_grad);
+  // weak, so the graph does not keep the tensor alive.
+  std::weak_ptr<TensorImpl<T>> retained_output;
   virtual ~Node() = default;
   virtual std::string name() const = 0;
   virtual Grads<T> apply(const Tensor<T>& grad_output) = 0;

@@ -40,6 +40,7 @@ struct TensorImpl {
   int64_t offset = 0;  // in elements
   // autograd (used only for float and double)
   bool requires_grad = false;
+  bool retains_grad = false;  // a non-leaf whose gradient backward() keeps (retain_grad())
   std::shared_ptr<TensorImpl<T>> grad;
   std::shared_ptr<autograd::Node<T>> grad_fn;
 };
@@ -184,8 +185,20 @@ class Tensor {
   bool requires_grad() const { return impl().requires_grad; }
   bool is_leaf() const { return !impl().grad_fn; }
   const std::shared_ptr<autograd::Node<T>>& grad_fn() const { return impl().grad_fn; }
-  // The accumulated gradient (undefined until a backward pass reaches this leaf).
-  Tensor grad() const { return Tensor(impl().grad); }
+  // The gradient backward() accumulated here: a leaf's, or a non-leaf's that
+  // asked for it with retain_grad() (undefined until a backward pass reaches
+  // it). Asking a non-leaf that did not is an error, as its gradient is not
+  // kept (PyTorch warns and returns None).
+  Tensor grad() const {
+    check(!impl().grad_fn || impl().retains_grad,
+          "grad: this tensor is not a leaf (it was computed by an op), so backward() does not keep its gradient; "
+          "call retain_grad() on it before backward()");
+    return Tensor(impl().grad);
+  }
+  // Keeps this non-leaf tensor's gradient after backward(), readable with
+  // grad(); a leaf keeps its own anyway. Defined in autograd/engine.hpp.
+  Tensor& retain_grad();
+  bool retains_grad() const { return impl().retains_grad; }
   void set_grad(const Tensor& g) { impl().grad = g.impl_; }
   void zero_grad() { impl().grad.reset(); }  // like PyTorch's set_to_none=True
   // Backward from a scalar (seed 1) or with an explicit seed gradient of this shape.

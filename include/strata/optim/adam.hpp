@@ -167,6 +167,9 @@ class Adam : public AdamBase<T> {
       : AdamBase<T>("Adam", false, Optimizer<T>::single_group(std::move(params)), opt) {}
   Adam(std::vector<ParamGroup<T>> groups, AdamOptions opt = {})
       : AdamBase<T>("Adam", false, std::move(groups), opt) {}
+  // Adam(params, lr), the PyTorch habit: the other options at their defaults.
+  Adam(std::vector<Tensor<T>> params, double lr) : Adam(std::move(params), AdamOptions{.lr = lr}) {}
+  Adam(std::vector<ParamGroup<T>> groups, double lr) : Adam(std::move(groups), AdamOptions{.lr = lr}) {}
 };
 
 template <class T>
@@ -176,6 +179,9 @@ class AdamW : public AdamBase<T> {
       : AdamBase<T>("AdamW", true, Optimizer<T>::single_group(std::move(params)), to_adam(opt)) {}
   AdamW(std::vector<ParamGroup<T>> groups, AdamWOptions opt = {})
       : AdamBase<T>("AdamW", true, std::move(groups), to_adam(opt)) {}
+  // AdamW(params, lr), the PyTorch habit: the other options at their defaults.
+  AdamW(std::vector<Tensor<T>> params, double lr) : AdamW(std::move(params), AdamWOptions{.lr = lr}) {}
+  AdamW(std::vector<ParamGroup<T>> groups, double lr) : AdamW(std::move(groups), AdamWOptions{.lr = lr}) {}
 
  private:
   static AdamOptions to_adam(const AdamWOptions& o) { return {o.lr, o.beta1, o.beta2, o.eps, o.weight_decay}; }

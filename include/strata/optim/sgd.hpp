@@ -24,6 +24,9 @@ class SGD : public Optimizer<T> {
 
  public:
   SGD(std::vector<Tensor<T>> params, SGDOptions opt) : SGD(Base::single_group(std::move(params)), opt) {}
+  // SGD(params, lr), the PyTorch habit: plain SGD, the other options at their defaults.
+  SGD(std::vector<Tensor<T>> params, double lr) : SGD(std::move(params), SGDOptions{.lr = lr}) {}
+  SGD(std::vector<ParamGroup<T>> groups, double lr) : SGD(std::move(groups), SGDOptions{.lr = lr}) {}
   SGD(std::vector<ParamGroup<T>> groups, SGDOptions opt)
       : Base("SGD", {"momentum_buffer"}, std::move(groups), opt.lr, opt.weight_decay), opt_(opt) {
     check<ValueError>(opt.momentum >= 0.0, "SGD: momentum must be non-negative, got ", opt.momentum);

@@ -49,6 +49,7 @@ STRATA_INSTANTIATE Tensor<STRATA_T> from_blob<STRATA_T>(STRATA_T* data, const Sh
 // autograd/engine.hpp
 namespace strata::autograd::detail {
 STRATA_INSTANTIATE Tensor<STRATA_T> accumulate<STRATA_T>(const Tensor<STRATA_T>& a, const Tensor<STRATA_T>& b);
+STRATA_INSTANTIATE void store_grad<STRATA_T>(Tensor<STRATA_T> t, const Tensor<STRATA_T>& g, bool may_steal);
 }
 namespace strata::autograd {
 STRATA_INSTANTIATE void run_backward<STRATA_T>(const Tensor<STRATA_T>& root, const Tensor<STRATA_T>& seed, BackwardOptions opt);
