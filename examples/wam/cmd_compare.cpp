@@ -1,4 +1,4 @@
-// geolam_wam compare: the closed-loop comparison of issue 7
+// geolam_wam compare: the closed-loop comparison at toy scale
 // (wam/wam_compare.hpp): ours (GeoLAM Z*), the Fast-WAM-style baseline (no
 // latent tokens) and ours with the pixel-only LAM's Z*, trained on the same
 // cache with the same prior, steps and budget per seed, then the scripted

@@ -48,20 +48,7 @@ void run_encoder(const EncoderArgs& a) {
   using geolam::cli::kWamProgram;
   geolam::FrameAutoencoderConfig model_cfg;
   geolam::FrameAutoencoderTrainOptions train;
-  if (!a.config.empty()) {
-    const nlohmann::json j = geolam::config_json::read_file(a.config, "--config");
-    if (!j.is_object()) throw std::runtime_error("--config: '" + a.config + "' must hold a JSON object");
-    for (const auto& item : j.items())
-      if (item.key() != "model" && item.key() != "train")
-        throw std::runtime_error("--config: '" + a.config + "': unknown key '" + item.key() +
-                                 "' (expected model, train)");
-    try {
-      if (j.contains("model")) from_json(j.at("model"), model_cfg);
-      if (j.contains("train")) from_json(j.at("train"), train);
-    } catch (const std::exception& e) {
-      throw std::runtime_error("--config '" + a.config + "': " + e.what());
-    }
-  }
+  if (!a.config.empty()) geolam::config_json::overlay_model_and_train(a.config, model_cfg, train);
   if (a.image_size) model_cfg.image_size = *a.image_size;
   if (a.steps) train.steps = *a.steps;
   if (a.batch) train.batch = *a.batch;

@@ -50,8 +50,8 @@ const geolam::cli::RegisterCommand register_latency{60, [](CLI::App& app) {
   sub->footer(
       "A replanning step is a whole policy call: E_v on the current frame, the anchor pass(es), N Euler steps of "
       "the Action DiT, the inverse standardization. Observations: the first frames of the first in-domain "
-      "evaluation scenes; the two variants alternate on the same observations and noise. The issue's figure is "
-      "for 2 cores: pass --threads 2 on a quiet machine.");
+      "evaluation scenes; the two variants alternate on the same observations and noise. For the "
+      "2-core figure pass --threads 2 on a quiet machine.");
   sub->add_option("--wam", args->wam, "WAM artifact (<run>/wam.safetensors)")->required()->check(CLI::ExistingFile);
   sub->add_option("--ev", args->ev, "The E_v the cache was built with")->required()->check(CLI::ExistingFile);
   sub->add_option("--observations", args->observations, "Observations timed per repeat")

@@ -1,4 +1,4 @@
-// geolam_wam visualize: the two pictures of issue 7 (wam/wam_visualize.hpp):
+// geolam_wam visualize: the two pictures of wam/wam_visualize.hpp:
 //   rollout.png    one closed-loop trial, a frame per replan with the chunk
 //                  drawn (yellow: the executed prefix, cyan: planned, not
 //                  executed; red: where the replan starts), then the final state

@@ -1,8 +1,8 @@
-// Deployment of the world-action model (issue 7, "Inference (deployment)"
-// and "Closed-loop evaluation"): the policy from a folder holding only the
-// WAM artifact and E_v, one anchor pass per replan, the cached and the
-// recomputed anchor agreeing, clear failures for a wrong E_v or a missing
-// file, the latency report, the two figures, the comparison's guards and
+// Deployment of the world-action model (paper: "At inference, only the current
+// observation is encoded") and the closed-loop comparison: the policy from a
+// folder holding only the WAM artifact and E_v, one anchor pass per replan,
+// the cached and the recomputed anchor agreeing, clear failures for a wrong
+// E_v or a missing file, the latency report, the two figures, the comparison's guards and
 // table (on hand-made records, no training), and the expert ceiling through
 // the comparison's chunk interface (H = 10, execute 5).
 #include <gtest/gtest.h>

@@ -427,7 +427,7 @@ TEST(WamBatch, CarriesTheCleanStandardizedTargetsItWasNoisedFrom) {
     const Tensor<float> x_lat = b.targets.x_lat.slice(0, n, n + 1).reshape({kL, kD});
     EXPECT_LT(max_abs_diff(x_act, want_act), 1e-6f) << "clip " << n;
     EXPECT_LT(max_abs_diff(x_lat, want_lat), 1e-6f) << "clip " << n;
-    // Eq. (action_fm) with them: x_τ = (1 − τ)·x + τ·ε, ε = u + x the drawn noise.
+    // The coupled flow with them: x_τ = (1 − τ)·x + τ·ε, ε = u + x the drawn noise.
     const Tensor<float> eps_act = b.targets.u_act.slice(0, n, n + 1).reshape({H, 4}) + x_act;
     const Tensor<float> eps_lat = b.targets.u_lat.slice(0, n, n + 1).reshape({kL, kD}) + x_lat;
     const Tensor<float> xt_act = b.inputs.x_act.slice(0, n, n + 1).reshape({H, 4});

@@ -1,5 +1,5 @@
 #pragma once
-// B_det of Eq. (latent_representation): each action token is compressed to
+// B_det of Z^t = B_det(CA(Q_a + P_a, M^{t→t+k})): each action token is compressed to
 // code_dim numbers and lifted back, with no sampling and no vector
 // quantization. The compressed [B, A, code_dim] code is the compact latent
 // action (what probes read, the WAM's target Z*); the lifted tokens are the

@@ -64,7 +64,7 @@ class InverseDynamics : public strata::nn::Module<T> {
     return norm->forward(x);
   }
 
-  // m: [B, N, D] -> action tokens [B, A, D]; CA(Q_a + P_a, M) of Eq. (latent_representation)
+  // m: [B, N, D] -> action tokens [B, A, D]; CA(Q_a + P_a, M) of Z^t = B_det(CA(Q_a + P_a, M))
   Tensor aggregate(const Tensor& m) const {
     Tensor q = strata::add(queries, slot_positions_);
     return attn->forward(q.unsqueeze(0).expand({m.size(0), q.size(0), q.size(1)}), m);

@@ -1,6 +1,6 @@
 #pragma once
-// Held-out evaluation of a latent-action model, the check the issue asks for
-// instead of a falling training loss (the residual FDM starts by copying F^t,
+// Held-out evaluation of a latent-action model, the check that counts
+// rather than a falling training loss (the residual FDM starts by copying F^t,
 // so L_pixel falls whether or not Z carries the action):
 //
 //   own       L_pixel of Î^{t+k} predicted from I^t and the clip's own code

@@ -3,7 +3,7 @@
 // objective and the rows of the paper's ablation "Ablation of latent-action
 // supervision" — and the geometry-loss weight schedule λ_geo(n).
 //
-//   full         λ_pixel·L_pixel + λ_geo(n)·L_geo              Eq. (training_objective)
+//   full         λ_pixel·L_pixel + λ_geo(n)·L_geo              (the paper's L(n))
 //   pixel        λ_pixel·L_pixel                                (no teacher)
 //   feature-f0   MSE(F̂_0, sg(F_0^{t+k}))                       (no decoder, no teacher)
 //   feature-f1   MSE(F̂_1, sg(F_1^{t+k}))

@@ -47,7 +47,7 @@
 
 namespace geolam {
 
-// λ_pixel of Eq. (training_objective) by default (the balance note above; λ_geo ramps 0 -> 1).
+// λ_pixel of L(n) = λ_pixel·L_pixel + λ_geo(n)·L_geo by default (the balance note above; λ_geo ramps 0 -> 1).
 inline constexpr double kDefaultLambdaPixel = 40.0;
 
 struct LamTrainOptions {
@@ -132,7 +132,7 @@ struct LamTrainOptions {
 // ablation (`ablate --preset small --seeds 2`: 5 trained rows x 2 seeds x 400
 // steps, plus the untrained row and 12 encoder probes of ~16 s each at the
 // probe defaults on 8 + 8 episodes) comes to ~15 min of training and ~18 min
-// in all, inside the 60 minutes on 2 cores.
+// in all, inside a 60-minute budget on 2 cores.
 // benchmarks/geolam_lam.cpp measured 1.6 s per step at load 6. At that
 // speed the same run takes ~100 min, so run it when the machine is not
 // shared; the presets are not changed.

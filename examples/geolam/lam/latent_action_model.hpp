@@ -5,11 +5,11 @@
 //   F_{0:1}^τ = sg(E_gfm^{0:1}(I^τ))                 features()       (τ = t, t+k)
 //   S^τ = E_s(F_{0:1}^τ)                              state()
 //   code = compress(CA(Q_a + P_a, T_idm(φ_m(S^{t+k} − S^t))))   encode_states()
-//   Z^t = lift(code)                                  Eq. (latent_representation)
+//   Z^t = lift(code)                                  (B_det = compress, then lift)
 //   Ŝ^{t+k} = T_fdm(S^t; Z^t),  F̂_ℓ = F_ℓ^t + h_ℓ(Ŝ)  predict_features()
 //   Î^{t+k} = decode_rgb(F̂_0, F̂_1, deep(F̂_1))        decode()         (frozen, differentiable)
 //   M̂ = h_geo(Z^t)                                    predict_geometry()
-//   L(n) = λ_pixel·L_pixel + λ_geo(n)·L_geo           losses()         Eq. (training_objective)
+//   L(n) = λ_pixel·L_pixel + λ_geo(n)·L_geo           losses()         (paper, "4D Geometric Teacher")
 //
 // The GFM is held, not registered: named_parameters(), state_dict() and
 // checkpoints are the LAM's own trainable parameters, and train()/eval() on
@@ -39,7 +39,7 @@ namespace geolam {
 
 template <class T = float>
 struct LamLosses {
-  strata::Tensor<T> total;  // scalar to minimize: Eq. (training_objective), or the feature loss
+  strata::Tensor<T> total;  // scalar to minimize: λ_pixel·L_pixel + λ_geo(n)·L_geo, or the feature loss
   double pixel = std::numeric_limits<double>::quiet_NaN();  // the terms' values (NaN = not computed)
   double geo = std::numeric_limits<double>::quiet_NaN();
   double feature = std::numeric_limits<double>::quiet_NaN();
@@ -236,7 +236,7 @@ class LatentActionModel : public strata::nn::Module<T> {
     if (objective == LamObjective::full && batch.has_geometry()) {
       Tensor g = geometry_loss(predict_geometry(f.z), batch.tokens, batch.valid);
       out.geo = static_cast<double>(g.item());
-      if (lambda_geo > 0)  // Eq. (training_objective)
+      if (lambda_geo > 0)  // + λ_geo(n)·L_geo
         out.total = strata::add(out.total, strata::mul(g, strata::scalar<T>(static_cast<T>(lambda_geo))));
     }
     return out;

@@ -11,7 +11,7 @@
 //                  "Modality-specific positional embeddings distinguish the
 //                  spatial transition queries from the temporal action tokens."
 //   conditioning   c = t_emb(τ) + emb(ℓ) + MLP(q) through adaLN-Zero for both
-//                  sets (issue 7; the paper: "conditions both sets on τ, C^t,
+//                  sets (DiT's conditioning; the paper: "conditions both sets on τ, C^t,
 //                  ℓ^t, and q^t", C^t entering through attention)
 //   attention      mixture of transformers as pi0 / Fast-WAM: layer i has its
 //                  own Q/K/V and attends to [C^t_i ; latent ; action] with

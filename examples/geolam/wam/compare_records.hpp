@@ -1,7 +1,7 @@
 #pragma once
 // The records of the closed-loop comparison (wam_compare.hpp runs it): the
-// rows, one (row, seed) unit's outcome and its result.json, the guards the
-// issue asks for (the trained rows share the cached-feature hash and the step
+// rows, one (row, seed) unit's outcome and its result.json, the guards that
+// keep the rows comparable (the trained rows share the cached-feature hash and the step
 // count, row 3's E_la hash differs from row 1's, every row met the same
 // scenes), and the summary table with Wilson 95 % intervals.
 #include <algorithm>
@@ -190,9 +190,9 @@ inline CompareRecord compare_record_from_json(const nlohmann::json& j) {
 
 // ---------------------------------------------------------------- guards
 
-// Issue 7: "rows share the cached-feature hash and step count; row 3's E_la
-// hash differs from row 1's", and every row met the same scenes (the same
-// trial counts). Throws std::runtime_error naming the units.
+// A fair comparison: rows share the cached-feature hash and step count, row
+// 3's E_la hash differs from row 1's (else it repeats ours), and every row met
+// the same scenes (the same trial counts). Throws std::runtime_error naming the units.
 inline void check_compare_guards(const std::vector<CompareRecord>& records) {
   auto unit = [](const CompareRecord& r) { return "'" + r.row + "' seed " + std::to_string(r.seed); };
   // "the same seeded scenes for every row": evaluation_scenes(domain, n) with one n.

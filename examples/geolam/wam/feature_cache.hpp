@@ -1,7 +1,7 @@
 #pragma once
-// The frozen features of the world-action model, computed once (issue 7,
-// "Frozen outputs [...] are computed once and cached; WAM training never runs
-// the GFM or the IDM"):
+// The frozen features of the world-action model, computed once: E_v and E_la
+// are frozen ("sg" in the paper), so their outputs are fixed and WAM training
+// never runs the GFM or the IDM:
 //   every episode   E_v tokens of every frame        V^t = sg(E_v(I^t))   [T, Nv, Cv]
 //   robot episodes  actions, proprioception, task    (copied from the episode)
 //                   for each named LAM encoder       Z*^t = sg(E_la(I^t, I^{min(t+k, last)}))  [T, L, 32]
@@ -386,8 +386,8 @@ inline Tensor encode_video(const FrameAutoencoder<float>& ev, const Tensor& imag
   return strata::cat(parts, 0);
 }
 
-// Z*^t = E_la(I^t, I^{min(t+k, T-1)}) for every t (issue 7: frames are clamped
-// to the last one at the episode's end, as the clips are) -> [T, L, D].
+// Z*^t = E_la(I^t, I^{min(t+k, T-1)}) for every t (frames are clamped to the
+// last one at the episode's end, as the clips are) -> [T, L, D].
 inline Tensor encode_latents(const LatentActionEncoder& enc, const Tensor& images, int64_t k, int64_t batch,
                              const std::function<void(int64_t)>& advance) {
   std::vector<Tensor> parts;

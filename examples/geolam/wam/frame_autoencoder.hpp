@@ -1,7 +1,7 @@
 #pragma once
 // The world-action model's framewise visual encoder E_v: a small RGB
-// autoencoder, the stand-in for the paper's Wan2.2 video VAE (issue 7, "Inputs
-// and frozen parts"). It is deliberately not the geometric model, so the
+// autoencoder, the stand-in for the paper's Wan2.2 video VAE (paper, "Transition
+// Targets and Visual Context"). It is deliberately not the geometric model, so the
 // Fast-WAM-style baseline that reads only E_v tokens inherits no geometry.
 // Each frame is encoded alone into a small token grid:
 //   image [B, 3, S, S] -> P×P patches -> Linear + 2-D sincos position -> blocks

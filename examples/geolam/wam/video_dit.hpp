@@ -9,7 +9,7 @@
 //   time     "The anchor uses a fixed clean-time embedding": frame 0 is
 //            conditioned on s = 0, frames 1..T on the sample's s; the adaLN
 //            modulation is per (sample, frame) and broadcast over that
-//            frame's tokens (issue 7); the task embedding ℓ is added to it
+//            frame's tokens (anchor at 0, future at s); the task embedding ℓ is added to it
 //   mask     "A block-causal mask lets future tokens read the anchor but
 //            prevents the anchor from reading the future": anchor tokens read
 //            the anchor only; future tokens read the anchor and every future

@@ -9,7 +9,7 @@
 //            and the training demos' frames; never a held-out demo), the
 //            futures as the WAM's clips (wam_clips.hpp, clamped); ℓ is the
 //            robot episode's task, 0 for action-free video
-//   loss     L_vid alone, Eq. (video_fm): V_{+,s} = (1 − s)·V_+ + s·ε_v,
+//   loss     L_vid alone, video flow matching: V_{+,s} = (1 − s)·V_+ + s·ε_v,
 //            target u_vid = ε_v − V_+, V_0 clean at the fixed clean time
 //   scale    the video statistics of split.prior (wam_data.hpp), the same
 //            for the prior and every WAM row, saved with the prior
@@ -169,7 +169,7 @@ class VideoPriorData {
   strata::train::Sampler order_;
 };
 
-// L_vid of Eq. (wam_objective) on one prior batch (differentiable).
+// L_vid = E‖û_vid − u_vid‖² on one prior batch (differentiable).
 strata::Tensor<float> video_prior_loss(const VideoDiT<float>& video, const VideoPriorBatch& batch);
 
 // The prior's freshly initialized Video DiT for `seed` (what training starts from).

@@ -1,7 +1,7 @@
 #pragma once
 // The deployed world-action model: what a WamPolicy needs besides E_v, in
-// one safetensors file (issue 7, "Deployment needs neither the geometry
-// teacher, nor E_la, nor the future video stream, nor the decoder"):
+// one safetensors file (paper: at inference "the future-video stream, frozen
+// video decoder, and latent-action target encoder are absent", as is the teacher):
 //
 //   model.<name>   the WorldActionModel's state (the EMA weights when the
 //                  trainer writes it; the Video DiT's future stream is in

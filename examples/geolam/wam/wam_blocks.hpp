@@ -3,7 +3,7 @@
 // nn::DiTBlock (whose forward_kv gives the mixture-of-transformers layout
 // what it needs: a layer's own keys and values after QK-norm, the Video DiT's
 // anchor part of which is C^t, and a prefix of the other stream's keys and
-// values, which Action-DiT layer i reads from Video-DiT layer i, issue 7).
+// values, which Action-DiT layer i reads from Video-DiT layer i, as in pi0 / Fast-WAM).
 // Positions are added to the tokens before the first block, so these keys
 // already carry the positional encoding.
 //

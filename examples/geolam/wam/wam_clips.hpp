@@ -1,6 +1,6 @@
 #pragma once
-// Training clips of the world-action model from robot demonstrations (issue 7,
-// "Inputs and frozen parts"; the paper's clip is an anchor frame I^t, future
+// Training clips of the world-action model from robot demonstrations (paper,
+// "Transition Targets and Visual Context": a clip is an anchor frame I^t, future
 // frames I_+^t, the latent target Z*^t = E_la(I^t, I^{t+k}) and the action
 // chunk A^t of H steps):
 //   anchor       frame t

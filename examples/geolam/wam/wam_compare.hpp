@@ -1,7 +1,7 @@
 #pragma once
-// The closed-loop comparison of issue 7 ("Closed-loop evaluation"), the
-// paper's real-robot figure at toy scale. Rows, on the same data, step count
-// and budget:
+// The closed-loop comparison: the paper's "Real-World Experiments" (ID and
+// OOD success rate, execution time) at toy scale. Rows, on the same data,
+// step count and budget:
 //   ours             Z* from the full GeoLAM encoder (cache LAM "geolam")
 //   fast-wam         the Fast-WAM-style baseline: no latent tokens at all
 //   ours-pixel-lam   ours with Z* from the pixel-only LAM (cache LAM "pixel")
@@ -14,21 +14,22 @@
 // evaluation_scenes(OOD, n) (n = 20 at tiny, 50 at small), whatever the seed.
 // Per row: success rate pooled over seeds with its Wilson 95 % interval, mean
 // execution time over successful trials (simulated seconds), and the
-// held-out open-loop action MSE (evaluate_wam; "less noisy than success").
+// held-out open-loop action MSE (evaluate_wam; less noisy than success).
 // The interval treats the trials of all seeds as independent, though the
 // seeds meet the same scenes (the model and its noise differ). The expert and
 // zero rows are deterministic, so they run once (one seed): repeating them
 // would only shrink their intervals artificially.
 //
 // Budget: after the first 20 steps of the first WAM unit trained, the runner
-// prints a projected total (issue 7: "it prints a projected total after 20
-// steps"): the remaining training at the measured step time, plus an upper
+// prints a projected total, so an over-budget run shows early rather than
+// late: the remaining training at the measured step time, plus an upper
 // bound of each unit's closed-loop evaluation (every trial failing, each
 // replan timed on a randomly initialized model of the preset).
 //
-// Guards (issue 7): the trained rows share the cached-feature hash and the
-// step count, and row 3's E_la hash differs from row 1's (and every row ran
-// the same number of trials, i.e. the same scenes); a violation is an
+// Guards, so rows differ only in what they compare: the trained rows share
+// the cached-feature hash and the step count, and row 3's E_la hash differs
+// from row 1's (and every row ran the same number of trials, i.e. the same
+// scenes); a violation is an
 // error that names the rows (check_compare_guards in compare_records.hpp), checked on the cache
 // before any training and on the records after every unit.
 //
@@ -319,9 +320,10 @@ class CompareRunner {
     return true;
   }
 
-  // Issue 7: "it prints a projected total after 20 steps". The evaluation
-  // part is bounded above: every trial failing (max_steps / execute replans),
-  // each replan timed on a model of the row's preset with random weights.
+  // The projected total, printed after the first kProjectAfter steps. The
+  // evaluation part is bounded above: every trial failing (max_steps /
+  // execute replans), each replan timed on a model of the row's preset with
+  // random weights.
   void project(std::size_t index, Clock::time_point called, Clock::time_point first_step, int64_t step) {
     projected_ = true;
     const double per_step = seconds_since(first_step) / static_cast<double>(kProjectAfter);

@@ -9,7 +9,7 @@
 //               and horizon noisy action tokens (action_dim each)
 //               -> action_depth blocks of width action_width -> û_lat, û_act
 //
-// Mixture-of-transformers (pi0 / Fast-WAM, issue 7): Action-DiT layer i
+// Mixture-of-transformers (as in pi0 and Fast-WAM): Action-DiT layer i
 // attends to the anchor keys/values of Video-DiT layer i, so the two DiTs
 // must have equal depth and equal heads and head dim; only their widths are
 // free. The two sides are configured separately so that a mismatch is caught
@@ -53,7 +53,7 @@ struct WamConfig {
   int64_t mlp_ratio = 4;        // MLP hidden width = mlp_ratio · width
   int64_t freq_dim = 64;        // sinusoidal features of the timestep embeddings
   bool qk_norm = true;          // RMSNorm on queries and keys per head (as Fast-WAM's Wan backbone)
-  // Eq. (wam_objective): L_wam = λ_vid L_vid + λ_lat L_lat + λ_act L_act
+  // The paper's objective: L_wam = λ_vid L_vid + λ_lat L_lat + λ_act L_act
   double lambda_vid = 1.0;
   double lambda_lat = 1.0;
   double lambda_act = 1.0;
@@ -76,8 +76,8 @@ struct WamConfig {
                                                     s(video_depth) + " and " + s(action_depth));
     need(video_heads >= 1 && action_heads >= 1 && video_head_dim >= 1 && action_head_dim >= 1,
          "heads and head dims must be at least 1");
-    // The mixture-of-transformers layout (issue 7, "Action DiT"): layer i of
-    // the Action DiT reads the keys/values of layer i of the Video DiT.
+    // The mixture-of-transformers layout (pi0 / Fast-WAM): layer i of the
+    // Action DiT reads the keys/values of layer i of the Video DiT (C^t).
     need(video_depth == action_depth,
          "the Action DiT attends to the Video DiT layer by layer, so their depths must be equal; got video_depth " +
              s(video_depth) + " and action_depth " + s(action_depth));
@@ -130,8 +130,8 @@ struct WamConfig {
 };
 
 // `tiny`: CI and the README demo (widths differ on purpose: only heads and
-// head dim are tied). `small`: the experiments (issue 7: width 128, depth 4,
-// 4 heads of 32).
+// head dim are tied). `small`: the experiments (width 128, depth 4, 4 heads
+// of 32).
 inline WamConfig wam_preset(const std::string& name) {
   WamConfig c;
   if (name == "tiny") return c;

@@ -5,13 +5,13 @@
 // inputs with their flow-matching targets.
 //
 //   split         by episode (clips of one demo never straddle it), seeded
-//   statistics    issue 7: per channel for V, per element for Z* (L×32), per
+//   statistics    training-set: per channel for V, per element for Z* (L×32), per
 //                 dimension for actions and q; padded action steps excluded.
 //                 V's statistics come from the prior's frames (split.prior),
 //                 so the video prior and every WAM row see one scale
 //   clips         wam_clips.hpp: anchor t, future t+5, t+10, latent end t+k,
 //                 H action rows with hold padding and its mask
-//   noise         Eq. (video_fm) and Eq. (action_fm), flow_matching.hpp:
+//   noise         V_{+,s} = (1 − s)·V_+ + s·ε_v and x_τ^m = (1 − τ)·x^m + τ·ε_m, flow_matching.hpp:
 //                 s ~ U[0,1] for the video, independent of τ ~ U[0,1], which the
 //                 latent and the action tokens share; one ε per modality.
 //                 Drawn from mix_seed(seed, step) so a batch is a pure
@@ -360,8 +360,8 @@ inline WamStandardization fit_wam_standardization(const FeatureCache& cache, con
     wam_data_detail::copy_row(ep.proprio.contiguous(), c.t, q.data() + n * 4);
     if (z.defined()) wam_data_detail::copy_row(ep.latents.at(lam).contiguous(), c.t, z.data() + n * z.numel() / N);
   }
-  // Issue 7: "padded steps masked out of the loss only" -- and out of the
-  // statistics: hold padding is not a recorded action.
+  // Padded steps are masked out of the loss (they remain inputs) -- and out of
+  // the statistics: hold padding is not a recorded action.
   s.action = Standardizer<float>::fit(actions, 1, mask);  // per dimension [4]
   s.proprio = Standardizer<float>::fit(q, 1);             // per dimension [4]
   if (z.defined()) s.latent = Standardizer<float>::fit(z, 2);  // per element [L, 32]
@@ -449,8 +449,8 @@ inline WamBatch WamClipSource::batch(const std::vector<WamClipIndex>& clips, con
   const strata::Tensor<float> x_act = stats_.action.transform(a);  // padded rows too: they are inputs
   const strata::Tensor<float> x_lat = latent ? stats_.latent.transform(z) : strata::Tensor<float>{};
 
-  // The draw of (seed, step): s and τ independent (issue 7: "s ~ U[0,1]
-  // sampled independently of the Action DiT's τ"), one ε per modality. ε_act
+  // The draw of (seed, step): s and τ independent (the paper: s ~ U[0,1] for
+  // the video, one shared τ for the Action DiT), one ε per modality. ε_act
   // is drawn before ε_lat so that the baseline (no ε_lat) sees the very same
   // s, τ, ε_v and ε_act as the latent rows: a paired comparison.
   strata::Generator gen(mix_seed(seed, static_cast<uint64_t>(step)));
@@ -461,12 +461,12 @@ inline WamBatch WamClipSource::batch(const std::vector<WamClipIndex>& clips, con
   const strata::Tensor<float> eps_lat = latent ? strata::randn<float>(x_lat.shape(), gen) : strata::Tensor<float>{};
 
   WamBatch out;
-  // Eq. (video_fm): V_{+,s} = (1 − s)·V_+ + s·ε_v, u_vid = ε_v − V_+; V_0 clean.
+  // Video flow matching: V_{+,s} = (1 − s)·V_+ + s·ε_v, u_vid = ε_v − V_+; V_0 clean.
   out.inputs.v0 = video.v0;
   out.inputs.v_plus_s = flow_interpolate(video.v_plus, eps_v, s);
   out.inputs.s = s;
   out.targets.u_vid = flow_target(video.v_plus, eps_v);
-  // Eq. (action_fm): x_τ^m = (1 − τ)·x^m + τ·ε_m, u_m = ε_m − x^m, one τ for both m.
+  // Coupled flow: x_τ^m = (1 − τ)·x^m + τ·ε_m, u_m = ε_m − x^m, one τ for both m.
   out.inputs.x_act = flow_interpolate(x_act, eps_act, tau);
   out.targets.u_act = flow_target(x_act, eps_act);
   out.targets.x_act = x_act;

@@ -1,8 +1,8 @@
 #pragma once
 // Held-out evaluation of a world-action model, from the feature cache alone
-// (issue 7: "Also held-out open-loop action MSE per row (less noisy than
-// success)"; "the tiny WAM's held-out action MSE beats a mean predictor and
-// the same model with C^t shuffled across samples"):
+// (open-loop action MSE is less noisy than closed-loop success; a trained
+// model should beat a mean predictor and itself with C^t shuffled across
+// samples, or it has not learned to read the visual context):
 //
 //   action_mse                    open loop: from the clip's anchor, ℓ and q,
 //                                 N Euler steps of the coupled flow (the
@@ -18,7 +18,7 @@
 //   mean_predictor_mse            predicting the training mean, i.e. 0 after
 //                                 standardization: the MSE of the zero chunk
 //   vid, lat, act                 the flow-matching losses L_vid, L_lat, L_act
-//                                 of Eq. (wam_objective) on the held-out clips
+//                                 of the paper's L_wam on the held-out clips
 //                                 at one fixed (s, τ, ε) draw (step 0 of
 //                                 `seed`), so successive evaluations compare
 //

@@ -1,15 +1,15 @@
 #pragma once
-// Inference latency per replanning step (issue 7: "Report inference latency
-// per replanning step (ms, median) on 2 cores, with the cached anchor vs
-// recomputing the anchor at every Euler step"). One replanning step is a whole
+// Inference latency per replanning step (ms, median), with the cached anchor
+// vs the anchor recomputed at every Euler step: what reusing the one anchor
+// pass per replan, as the paper does, saves. One replanning step is a whole
 // WamPolicy::act(): E_v on the current frame, the anchor pass(es), N Euler
 // steps of the Action DiT and the inverse standardization. It runs on the
-// calling thread setting (strata::set_num_threads; the caller picks 2 to match
-// the issue's machine).
+// calling thread setting (strata::set_num_threads; `geolam_wam latency
+// --threads 2` gives the 2-core figure).
 //
 // The two variants see the same observations and the same noise in
 // alternation, so drift of the machine's load affects both alike; their
-// chunks must agree (max_chunk_difference, "the result is the same").
+// chunks must agree (max_chunk_difference: caching changes no result).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>

@@ -1,5 +1,5 @@
 #pragma once
-// The world-action model's objective, Eq. (wam_objective):
+// The world-action model's objective (paper, "Coupled Transition–Control Flow"):
 //   L_wam = λ_vid·L_vid + λ_lat·L_lat + λ_act·L_act,
 //   L_m = Σ_valid ‖û_m − u_m‖² / #valid elements        ("over valid tokens")
 // "Padded steps are masked": action steps past the end of a demonstration
@@ -69,7 +69,7 @@ strata::Tensor<T> masked_mse(const strata::Tensor<T>& pred, const strata::Tensor
   return strata::div(total, strata::scalar<T>(static_cast<T>(valid * per_entry)));
 }
 
-// Eq. (wam_objective) with the config's weights. pred_* as the model returns them.
+// L_wam = λ_vid·L_vid + λ_lat·L_lat + λ_act·L_act with the config's weights. pred_* as the model returns them.
 template <class T>
 WamLosses<T> wam_loss(const WamConfig& cfg, const strata::Tensor<T>& u_vid_hat, const strata::Tensor<T>& u_lat_hat,
                       const strata::Tensor<T>& u_act_hat, const WamTargets<T>& target) {

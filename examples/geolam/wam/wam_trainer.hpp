@@ -2,11 +2,11 @@
 // One world-action model run (the `geolam_wam train` subcommand):
 // the feature cache (feature_cache.hpp) -> clips, standardization and noised
 // batches (wam_data.hpp) -> WorldActionModel with the Video DiT initialised
-// from the video prior (video_prior.hpp) -> L_wam of Eq. (wam_objective)
-// with all three terms -> AdamW, linear warmup then cosine decay, gradient
-// clipping (common/scheduled_adamw.hpp) -> an EMA of the weights ("EMA of the
-// weights for evaluation (decay about 0.995 with warm-up at these run
-// lengths)", strata::optim::EMA) -> a run folder
+// from the video prior (video_prior.hpp) -> L_wam = λ_vid L_vid + λ_lat L_lat
+// + λ_act L_act -> AdamW, linear warmup then cosine decay, gradient
+// clipping (common/scheduled_adamw.hpp) -> an EMA of the weights, which the
+// evaluation reads (decay about 0.995 with warm-up at these run lengths,
+// strata::optim::EMA) -> a run folder
 //
 //   <out>/checkpoints/checkpoint-<step>.safetensors  the last keep_checkpoints (model, AdamW moments,
 //                                                    schedule, EMA shadow, batch order, step)

@@ -1,7 +1,7 @@
 #pragma once
-// The two figures of issue 7 ("A PNG of a rollout (frames with the executed
-// chunk drawn) and of decoded one-step estimates of the future latents
-// (x̂ = V_{+,s} − s·û_vid)"):
+// Two figures: a PNG of a rollout (frames with the executed chunk drawn) and
+// one of decoded one-step estimates of the future latents
+// (x̂ = V_{+,s} − s·û_vid):
 //
 // (a) save_rollout_strip: one closed-loop trial through the evaluation
 //     harness (world/rollout.hpp); at every replan the frame is rendered

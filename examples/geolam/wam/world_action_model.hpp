@@ -76,7 +76,7 @@ class WorldActionModel : public strata::nn::Module<T> {
   // [B, L, 32] (ignored for the baseline) and eps_act [B, H, 4] are the τ = 1
   // states -> the τ = 0 states after `steps` Euler steps. recompute_anchor
   // re-runs the anchor pass at every step instead of once (the latency
-  // comparison of issue 7; the result is the same).
+  // comparison of wam_latency.hpp; the result is the same).
   WamSample<T> sample(const Tensor& v0, const strata::Tensor<int64_t>& task, const Tensor& q, const Tensor& eps_lat,
                       const Tensor& eps_act, int64_t steps, bool recompute_anchor = false) const {
     strata::NoGradGuard no_grad;

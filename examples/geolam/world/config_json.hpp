@@ -93,4 +93,22 @@ void read_fields(const nlohmann::json& j, C& c, const char* what) {
   });
 }
 
+// A pretraining program's --config file, {"model": {...}, "train": {...}}
+// (each part optional, no other key): lays each part's keys over `model`
+// and `train` (their from_json), naming the file in every error.
+template <class Model, class Train>
+void overlay_model_and_train(const std::string& path, Model& model, Train& train) {
+  const nlohmann::json j = read_file(path, "--config");
+  if (!j.is_object()) throw std::runtime_error("--config: '" + path + "' must hold a JSON object");
+  for (const auto& item : j.items())
+    if (item.key() != "model" && item.key() != "train")
+      throw std::runtime_error("--config: '" + path + "': unknown key '" + item.key() + "' (expected model, train)");
+  try {
+    if (j.contains("model")) from_json(j.at("model"), model);
+    if (j.contains("train")) from_json(j.at("train"), train);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("--config '" + path + "': " + e.what());
+  }
+}
+
 }  // namespace geolam::config_json
