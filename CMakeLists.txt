@@ -44,7 +44,6 @@ set(STRATA_INSTALL_CMAKEDIR "${CMAKE_INSTALL_DATADIR}/cmake/strata" CACHE STRING
 # ---------------------------------------------------------------- core target
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
-find_package(nlohmann_json 3 CONFIG REQUIRED)  # safetensors headers (io/)
 
 add_library(strata INTERFACE)
 add_library(strata::strata ALIAS strata)
@@ -53,7 +52,7 @@ target_compile_features(strata INTERFACE cxx_std_20)
 target_include_directories(strata INTERFACE
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(strata INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)
+target_link_libraries(strata INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 if(STRATA_PORTABLE)
   target_compile_definitions(strata INTERFACE STRATA_PORTABLE=1)
 endif()
@@ -61,6 +60,22 @@ endif()
 # ---------------------------------------------------------------- optional components
 # Each is an INTERFACE target that only carries its dependency, created only if found.
 set(STRATA_COMPONENTS "")
+
+# strata::io: files (safetensors, .npy, checkpoints) and the training-run
+# utilities on them (strata/io.hpp, strata/train.hpp), which read and write
+# JSON with nlohmann_json. Strata's own tests and examples need it.
+if(PROJECT_IS_TOP_LEVEL OR STRATA_BUILD_TESTS OR STRATA_BUILD_EXAMPLES OR STRATA_BUILD_BENCHMARKS)
+  find_package(nlohmann_json 3 CONFIG REQUIRED)
+else()
+  find_package(nlohmann_json 3 CONFIG QUIET)
+endif()
+if(nlohmann_json_FOUND)
+  add_library(strata_io INTERFACE)
+  add_library(strata::io ALIAS strata_io)
+  set_target_properties(strata_io PROPERTIES EXPORT_NAME io)
+  target_link_libraries(strata_io INTERFACE strata nlohmann_json::nlohmann_json)
+  list(APPEND STRATA_COMPONENTS io)
+endif()
 
 find_package(SuiteSparse QUIET COMPONENTS CHOLMOD SPQR UMFPACK)
 if(SuiteSparse_FOUND)
@@ -94,7 +109,7 @@ endif()
 
 list(JOIN STRATA_COMPONENTS " " _strata_found_text)
 message(STATUS "strata ${PROJECT_VERSION}: optional components found: "
-               "[${_strata_found_text}] of [sparse nlopt mpi]")
+               "[${_strata_found_text}] of [io sparse nlopt mpi]")
 
 # ---------------------------------------------------------------- own-target settings
 # strata_warnings / strata_dev are for strata's own tests, examples and benchmarks only;

@@ -49,6 +49,9 @@ endif()
 # strata_target_options(<target>): link strata::strata and the project settings.
 function(strata_target_options target)
   target_link_libraries(${target} PRIVATE strata::strata strata_dev)
+  if(TARGET strata_io)
+    target_link_libraries(${target} PRIVATE strata::io)
+  endif()
   # The compiled float/double instantiations, when built (STRATA_PRECOMPILED_LIBRARY).
   if(TARGET strata_precompiled)
     target_link_libraries(${target} PRIVATE strata::precompiled)
