@@ -1,7 +1,8 @@
 #pragma once
-// File I/O: safetensors and .npy (read with zero-copy memory maps, write),
-// and crash-safe checkpoints. Not in strata.hpp: it brings nlohmann/json and
-// the file system headers, which the modeling API does not need.
+/// @file
+/// File I/O: safetensors and .npy (read with zero-copy memory maps, write),
+/// and crash-safe checkpoints. Not in strata.hpp: it brings nlohmann/json and
+/// the file system headers, which the modeling API does not need.
 #include "io/checkpoint.hpp"
 #include "io/file.hpp"
 #include "io/file_dtype.hpp"

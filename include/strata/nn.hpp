@@ -1,5 +1,6 @@
 #pragma once
-// Umbrella header of the nn layer: modules, layers, transformer and DiT blocks.
+/// @file
+/// Umbrella header of the nn layer: modules, layers, transformer and DiT blocks.
 #include "nn/module.hpp"
 #include "nn/init.hpp"
 #include "nn/linear.hpp"

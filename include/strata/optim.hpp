@@ -1,5 +1,6 @@
 #pragma once
-// Optimizers, gradient clipping, schedules and EMA (strata::optim).
+/// @file
+/// Optimizers, gradient clipping, schedules and EMA (strata::optim).
 #include "optim/optimizer.hpp"
 #include "optim/sgd.hpp"
 #include "optim/adam.hpp"

@@ -1,9 +1,10 @@
 #pragma once
-// The umbrella header: tensors, autograd, ops, attention, nn modules and
-// optimizers. File I/O and checkpoints (strata/io.hpp), training-run
-// utilities (strata/train.hpp) and the NLopt bridge (strata/optim/nlopt.hpp,
-// component strata::nlopt) are included on their own, so that this header
-// stays cheap to compile.
+/// @file
+/// The umbrella header: tensors, autograd, ops, attention, nn modules and
+/// optimizers. File I/O and checkpoints (strata/io.hpp), training-run
+/// utilities (strata/train.hpp) and the NLopt bridge (strata/optim/nlopt.hpp,
+/// component strata::nlopt) are included on their own, so that this header
+/// stays cheap to compile.
 #include "core/allocator.hpp"
 #include "core/dtype.hpp"
 #include "core/error.hpp"

@@ -1,7 +1,8 @@
 #pragma once
-// Training-run utilities: the one training loop (train/loop.hpp), data loader, progress bar, metrics logs, plots and
-// image grids, resumable run state and graceful stop on SIGINT/SIGTERM. Not
-// in strata.hpp (threads, files, signals); includes io.hpp.
+/// @file
+/// Training-run utilities: the one training loop (train/loop.hpp), data loader, progress bar, metrics logs, plots and
+/// image grids, resumable run state and graceful stop on SIGINT/SIGTERM. Not
+/// in strata.hpp (threads, files, signals); includes io.hpp.
 #include "io.hpp"
 #include "train/image.hpp"
 #include "train/loader.hpp"

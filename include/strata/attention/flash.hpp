@@ -1,32 +1,33 @@
 #pragma once
-// Flash attention (FlashAttention-2 style), forward and backward side by side.
-//
-// Forward: per (batch, head, query tile of kTileQ rows), an online softmax
-// over key tiles of kTileK columns: running row max m, row sum l and the
-// unnormalized output; the [N,M] scores never exist. It saves the log-sum-exp
-// L = m + log l per row, O(N) memory. Both passes work in base 2 (log2(e) is
-// folded into the scaled queries and the bias, and exp2 is cheaper than exp);
-// the probabilities are the same.
-//
-// Backward: recomputes P = exp(S - L) tile by tile, with
-// dS = P ∘ (dP - rowsum(dO ∘ O)), dQ += dS·K, dK += dSᵀ·Q, dV += Pᵀ·dO.
-// Work is cut into tasks (batch, head, chunk of query tiles), the chunk count
-// depending on the shape only. A task owns its rows of dQ and accumulates dK,
-// dV into its KV head's rows (when it is the head's only task) or into
-// private partial buffers, which are then summed in a fixed order (chunks,
-// then the query heads of a KV head): results are bitwise the same for any
-// thread count.
-//
-// Tiles that a mask removes entirely (causal, key padding, group) are skipped
-// in both passes; AttentionStats counts them for the forward.
-//
-// Operands are read where they lie (HeadView): a head's rows need only be
-// contiguous, so the [B,H,N,D] transposes of [B,N,H,D] projections and the
-// heads inside a packed [B,N,(H+2·Hkv)·D] projection cost no copy. Two ops
-// share the passes: attention_flash on q, k, v tensors, and
-// attention_flash_packed on one packed projection, whose backward writes a
-// single gradient for it (FlashAttention's qkv-packed form): no split, no
-// head merge, no scattered slice gradients.
+/// @file
+/// Flash attention (FlashAttention-2 style), forward and backward side by side.
+///
+/// Forward: per (batch, head, query tile of kTileQ rows), an online softmax
+/// over key tiles of kTileK columns: running row max m, row sum l and the
+/// unnormalized output; the [N,M] scores never exist. It saves the log-sum-exp
+/// L = m + log l per row, O(N) memory. Both passes work in base 2 (log2(e) is
+/// folded into the scaled queries and the bias, and exp2 is cheaper than exp);
+/// the probabilities are the same.
+///
+/// Backward: recomputes P = exp(S - L) tile by tile, with
+/// dS = P ∘ (dP - rowsum(dO ∘ O)), dQ += dS·K, dK += dSᵀ·Q, dV += Pᵀ·dO.
+/// Work is cut into tasks (batch, head, chunk of query tiles), the chunk count
+/// depending on the shape only. A task owns its rows of dQ and accumulates dK,
+/// dV into its KV head's rows (when it is the head's only task) or into
+/// private partial buffers, which are then summed in a fixed order (chunks,
+/// then the query heads of a KV head): results are bitwise the same for any
+/// thread count.
+///
+/// Tiles that a mask removes entirely (causal, key padding, group) are skipped
+/// in both passes; AttentionStats counts them for the forward.
+///
+/// Operands are read where they lie (HeadView): a head's rows need only be
+/// contiguous, so the [B,H,N,D] transposes of [B,N,H,D] projections and the
+/// heads inside a packed [B,N,(H+2·Hkv)·D] projection cost no copy. Two ops
+/// share the passes: attention_flash on q, k, v tensors, and
+/// attention_flash_packed on one packed projection, whose backward writes a
+/// single gradient for it (FlashAttention's qkv-packed form): no split, no
+/// head merge, no scattered slice gradients.
 #include <algorithm>
 #include <array>
 #include <cmath>

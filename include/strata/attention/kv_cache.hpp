@@ -1,14 +1,15 @@
 #pragma once
-// KVCache: keys and values of past positions per layer, for incremental
-// decoding. append() copies new [B,Hkv,m,D] keys/values in along M (into a
-// buffer grown by doubling, so a decode of n tokens copies O(n) data, not
-// O(n²)); attend() runs new queries against everything cached, where
-// causal = true means bottom-right alignment: the n new queries are the last
-// n positions, so query i reads cached keys j <= i + L - n.
-//
-// The cache holds values, not graphs: what is appended is detached (decoding
-// is inference). The tensors keys()/values() return are views of the buffer
-// that later appends never change (they only write past the current length).
+/// @file
+/// KVCache: keys and values of past positions per layer, for incremental
+/// decoding. append() copies new [B,Hkv,m,D] keys/values in along M (into a
+/// buffer grown by doubling, so a decode of n tokens copies O(n) data, not
+/// O(n²)); attend() runs new queries against everything cached, where
+/// causal = true means bottom-right alignment: the n new queries are the last
+/// n positions, so query i reads cached keys j <= i + L - n.
+///
+/// The cache holds values, not graphs: what is appended is detached (decoding
+/// is inference). The tensors keys()/values() return are views of the buffer
+/// that later appends never change (they only write past the current length).
 #include <cstdint>
 #include <cstring>
 #include <vector>
@@ -28,7 +29,7 @@ class KVCache {
 
   int64_t num_layers() const { return static_cast<int64_t>(layers_.size()); }
 
-  // k, v: [B,Hkv,m,D], appended along the sequence dimension.
+  /// k, v: [B,Hkv,m,D], appended along the sequence dimension.
   void append(int64_t layer, const Tensor<T>& k, const Tensor<T>& v) {
     Layer& L = at(layer, "append");
     check<ShapeError>(k.ndim() == 4 && k.shape() == v.shape(), "KVCache::append: expected k and v of the same shape ",
@@ -55,7 +56,7 @@ class KVCache {
     L.len = need;
   }
 
-  // [B,Hkv,length,D]
+  /// [B,Hkv,length,D]
   Tensor<T> keys(int64_t layer) const { return view(at(layer, "keys"), true); }
   Tensor<T> values(int64_t layer) const { return view(at(layer, "values"), false); }
   int64_t length(int64_t layer) const { return at(layer, "length").len; }
@@ -63,7 +64,7 @@ class KVCache {
     for (Layer& L : layers_) L = Layer{};
   }
 
-  // q [B,H,n,D] against the cached keys/values of `layer` -> [B,H,n,D].
+  /// q [B,H,n,D] against the cached keys/values of `layer` -> [B,H,n,D].
   Tensor<T> attend(int64_t layer, const Tensor<T>& q, AttentionOptions<T> opt = {}) const {
     const Layer& L = at(layer, "attend");
     check<ValueError>(L.len > 0, "KVCache::attend: layer ", layer, " is empty; append keys and values first");

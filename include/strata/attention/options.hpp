@@ -1,14 +1,15 @@
 #pragma once
-// Options of scaled_dot_product_attention and the mask logic every
-// implementation shares: shape validation, the per-element "may query i read
-// key j" predicate, the check that no query row is left without a key, and
-// the classification of a (query tile, key tile) pair as skipped, fully
-// allowed or partially masked.
-//
-// Causal masks are aligned bottom-right: with N queries and M keys, query i
-// may read key j iff j <= i + M - N. This is FlashAttention-2's and KV-cache
-// decoding's convention (the last query sees every key); PyTorch's is_causal
-// aligns top-left (j <= i) instead. The two agree when N == M.
+/// @file
+/// Options of scaled_dot_product_attention and the mask logic every
+/// implementation shares: shape validation, the per-element "may query i read
+/// key j" predicate, the check that no query row is left without a key, and
+/// the classification of a (query tile, key tile) pair as skipped, fully
+/// allowed or partially masked.
+///
+/// Causal masks are aligned bottom-right: with N queries and M keys, query i
+/// may read key j iff j <= i + M - N. This is FlashAttention-2's and KV-cache
+/// decoding's convention (the last query sees every key); PyTorch's is_causal
+/// aligns top-left (j <= i) instead. The two agree when N == M.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -30,16 +31,16 @@ inline const char* attention_impl_name(AttentionImpl i) {
   }
 }
 
-// Queries and keys are each cut into contiguous groups; allowed[gq, gk] says
-// whether query group gq may read key group gk. Block-causal video masks and
-// the world-action model's token-type mask are both of this form.
+/// Queries and keys are each cut into contiguous groups; allowed[gq, gk] says
+/// whether query group gq may read key group gk. Block-causal video masks and
+/// the world-action model's token-type mask are both of this form.
 struct GroupMask {
   std::vector<int64_t> query_group_sizes;  // sums to N
   std::vector<int64_t> key_group_sizes;    // sums to M
   Tensor<bool> allowed;                    // [Gq, Gk]
 };
 
-// Every mask given is combined with AND: a key is read only if each of them allows it.
+/// Every mask given is combined with AND: a key is read only if each of them allows it.
 template <class T>
 struct AttentionOptions {
   bool causal = false;           // bottom-right aligned: query i reads key j iff j <= i + M - N
@@ -51,8 +52,8 @@ struct AttentionOptions {
   AttentionImpl impl = AttentionImpl::automatic;
 };
 
-// What ran. Tiles are (query tile, key tile) pairs per (batch, head) of the
-// flash forward; the reference implementation leaves both counters at 0.
+/// What ran. Tiles are (query tile, key tile) pairs per (batch, head) of the
+/// flash forward; the reference implementation leaves both counters at 0.
 struct AttentionStats {
   AttentionImpl ran = AttentionImpl::automatic;
   int64_t tiles_computed = 0, tiles_skipped = 0;

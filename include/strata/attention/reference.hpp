@@ -1,8 +1,9 @@
 #pragma once
-// The reference attention: materialized [B,H,N,M] scores through ordinary
-// differentiable ops (matmul, add, where, softmax, matmul). It is the oracle
-// the flash kernels are tested against, supports every option, and is
-// differentiable to any order. Memory O(B·H·N·M).
+/// @file
+/// The reference attention: materialized [B,H,N,M] scores through ordinary
+/// differentiable ops (matmul, add, where, softmax, matmul). It is the oracle
+/// the flash kernels are tested against, supports every option, and is
+/// differentiable to any order. Memory O(B·H·N·M).
 #include <limits>
 
 #include "../ops/elementwise.hpp"

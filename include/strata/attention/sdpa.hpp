@@ -1,15 +1,16 @@
 #pragma once
-// scaled_dot_product_attention: validates the shapes and masks once, then
-// runs the reference or the flash implementation.
-//
-// AttentionImpl::automatic picks flash: it supports every option (causal,
-// key padding, group and boolean masks, additive bias, GQA, any head size D)
-// in O(N) extra memory (the full [B,H,N,M] dS only when a bias needs a
-// gradient). Choose reference explicitly for double backward: flash's
-// backward is a raw kernel, so create_graph through it raises. Flash reads
-// q, k, v in place whatever their strides, as long as each row of D
-// features is dense (the [B,H,N,D] transposes of [B,N,H,D] projections are);
-// other layouts are copied first.
+/// @file
+/// scaled_dot_product_attention: validates the shapes and masks once, then
+/// runs the reference or the flash implementation.
+///
+/// AttentionImpl::automatic picks flash: it supports every option (causal,
+/// key padding, group and boolean masks, additive bias, GQA, any head size D)
+/// in O(N) extra memory (the full [B,H,N,M] dS only when a bias needs a
+/// gradient). Choose reference explicitly for double backward: flash's
+/// backward is a raw kernel, so create_graph through it raises. Flash reads
+/// q, k, v in place whatever their strides, as long as each row of D
+/// features is dense (the [B,H,N,D] transposes of [B,N,H,D] projections are);
+/// other layouts are copied first.
 #include "../core/profiler.hpp"
 #include "../ops/join.hpp"
 #include "flash.hpp"
@@ -18,11 +19,11 @@
 
 namespace strata {
 
-// q [B,H,N,D], k, v [B,Hkv,M,D] with H % Hkv == 0 (query head h reads KV head
-// h / (H/Hkv), as repeat_interleave) -> [B,H,N,D]
-// softmax(scale·q·kᵀ + bias, masked) · v. Causal is aligned bottom-right
-// (query i reads key j iff j <= i + M - N; PyTorch aligns top-left). A query
-// row that may read no key is a ValueError.
+/// q [B,H,N,D], k, v [B,Hkv,M,D] with H % Hkv == 0 (query head h reads KV head
+/// h / (H/Hkv), as repeat_interleave) -> [B,H,N,D]
+/// softmax(scale·q·kᵀ + bias, masked) · v. Causal is aligned bottom-right
+/// (query i reads key j iff j <= i + M - N; PyTorch aligns top-left). A query
+/// row that may read no key is a ValueError.
 template <class T>
 Tensor<T> scaled_dot_product_attention(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T>& v,
                                        const AttentionOptions<T>& opt = {}, AttentionStats* stats = nullptr) {
@@ -39,14 +40,14 @@ Tensor<T> scaled_dot_product_attention(const Tensor<T>& q, const Tensor<T>& k, c
   return detail::attn::attention_flash(q, k, v, opt, plan, scale, stats);
 }
 
-// Self-attention on a packed projection, FlashAttention's "qkv-packed" form:
-// qkv [B, N, (H + 2·Hkv)·D] holds the H query heads, then the Hkv key heads,
-// then the Hkv value heads, each head's D features together (a fused
-// [dim -> (H + 2·Hkv)·D] projection's output) -> [B, N, H·D], the heads side
-// by side (the output projection's input). The same as splitting qkv into
-// [B,H,N,D] / [B,Hkv,N,D] heads, scaled_dot_product_attention and merging the
-// heads, and the same options (M = N), but flash reads the heads in place
-// and its backward writes one gradient for qkv: no copy, no split gradients.
+/// Self-attention on a packed projection, FlashAttention's "qkv-packed" form:
+/// qkv [B, N, (H + 2·Hkv)·D] holds the H query heads, then the Hkv key heads,
+/// then the Hkv value heads, each head's D features together (a fused
+/// [dim -> (H + 2·Hkv)·D] projection's output) -> [B, N, H·D], the heads side
+/// by side (the output projection's input). The same as splitting qkv into
+/// [B,H,N,D] / [B,Hkv,N,D] heads, scaled_dot_product_attention and merging the
+/// heads, and the same options (M = N), but flash reads the heads in place
+/// and its backward writes one gradient for qkv: no copy, no split gradients.
 template <class T>
 Tensor<T> scaled_dot_product_attention_packed(const Tensor<T>& qkv, int64_t num_heads, int64_t num_kv_heads,
                                               const AttentionOptions<T>& opt = {}, AttentionStats* stats = nullptr) {

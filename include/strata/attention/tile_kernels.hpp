@@ -1,15 +1,18 @@
 #pragma once
-// The inner kernels of the flash attention passes, on one tile:
-//   gemm_tile: C[r×c] (+)= A[r×k]·B[k×c], all row-major, r, c, k <= a few hundred
-//   (gemm_tile_tn: the same with A stored transposed);
-//   exp_shift: x[j] = 2^(x[j] - m) over a row (2^-inf = 0), returning the row sum
-//   (the passes work in base 2: log2(e) is folded into the scores);
-//   softmax_columns: the forward's online-softmax update over a tile of
-//   scores stored keys × queries, one query per vector lane.
-// A portable version for any T, and register-blocked AVX2/FMA and AVX-512
-// versions for float (chosen at compile time by core/isa.hpp). Each output
-// element is computed by the same instruction sequence whatever the thread
-// count, so results only depend on the build.
+/// @file
+/// The inner kernels of the flash attention passes, on one tile:
+/// @verbatim
+///   gemm_tile: C[r×c] (+)= A[r×k]·B[k×c], all row-major, r, c, k <= a few hundred
+///   (gemm_tile_tn: the same with A stored transposed);
+///   exp_shift: x[j] = 2^(x[j] - m) over a row (2^-inf = 0), returning the row sum
+///   (the passes work in base 2: log2(e) is folded into the scores);
+///   softmax_columns: the forward's online-softmax update over a tile of
+///   scores stored keys × queries, one query per vector lane.
+/// @endverbatim
+/// A portable version for any T, and register-blocked AVX2/FMA and AVX-512
+/// versions for float (chosen at compile time by core/isa.hpp). Each output
+/// element is computed by the same instruction sequence whatever the thread
+/// count, so results only depend on the build.
 #include <cmath>
 #include <algorithm>
 #include <cstdint>

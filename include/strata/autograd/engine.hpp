@@ -1,6 +1,7 @@
 #pragma once
-// The backward pass: a topological walk of the graph from the root, latest op
-// first, summing the gradients that reach each node before running it.
+/// @file
+/// The backward pass: a topological walk of the graph from the root, latest op
+/// first, summing the gradients that reach each node before running it.
 #include <optional>
 #include <queue>
 #include <unordered_map>

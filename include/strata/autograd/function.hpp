@@ -1,26 +1,29 @@
 #pragma once
-// Custom autograd functions: a user supplies the forward and the backward of
-// a new op, and it joins the graph like a built-in one.
-//
-//   Tensor<double> cube(const Tensor<double>& x) {
-//     return strata::autograd::custom_function<double>(
-//         "cube", {x},
-//         [](const auto& in) { return in[0] * in[0] * in[0]; },
-//         [](const auto& in, const auto& /*out*/, const auto& g) {
-//           return strata::autograd::Grads<double>{g * in[0] * in[0] * 3.0};
-//         });
-//   }
-//
-// The forward runs without recording a graph. The backward receives the
-// inputs (checked against in-place modification), the output and the
-// output's gradient, and returns one gradient per input (an undefined Tensor
-// for "none"). If the backward is written with strata ops from the inputs and
-// the gradient it can be differentiated again. The output it receives is
-// DETACHED (keeping it attached would make the graph a cycle): a backward
-// that computes from it is right to first order but not to second, so such a
-// function must pass double_differentiable = false, as must one whose
-// backward uses raw kernels; create_graph through it then raises an error.
-// gradgradcheck finds a function that forgot to.
+/// @file
+/// Custom autograd functions: a user supplies the forward and the backward of
+/// a new op, and it joins the graph like a built-in one.
+///
+/// @code
+///   Tensor<double> cube(const Tensor<double>& x) {
+///     return strata::autograd::custom_function<double>(
+///         "cube", {x},
+///         [](const auto& in) { return in[0] * in[0] * in[0]; },
+///         [](const auto& in, const auto& /*out*/, const auto& g) {
+///           return strata::autograd::Grads<double>{g * in[0] * in[0] * 3.0};
+///         });
+///   }
+/// @endcode
+///
+/// The forward runs without recording a graph. The backward receives the
+/// inputs (checked against in-place modification), the output and the
+/// output's gradient, and returns one gradient per input (an undefined Tensor
+/// for "none"). If the backward is written with strata ops from the inputs and
+/// the gradient it can be differentiated again. The output it receives is
+/// DETACHED (keeping it attached would make the graph a cycle): a backward
+/// that computes from it is right to first order but not to second, so such a
+/// function must pass double_differentiable = false, as must one whose
+/// backward uses raw kernels; create_graph through it then raises an error.
+/// gradgradcheck finds a function that forgot to.
 #include <string>
 #include <vector>
 

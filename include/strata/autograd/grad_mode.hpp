@@ -1,6 +1,7 @@
 #pragma once
-// Grad mode (is the graph being recorded?) and anomaly mode (does every op
-// check its results for NaN/Inf?). Grad mode is per thread, as in PyTorch.
+/// @file
+/// Grad mode (is the graph being recorded?) and anomaly mode (does every op
+/// check its results for NaN/Inf?). Grad mode is per thread, as in PyTorch.
 #include <atomic>
 
 namespace strata {
@@ -19,7 +20,7 @@ inline std::atomic<bool>& anomaly_flag() {
 inline bool is_grad_enabled() { return detail::grad_enabled_flag(); }
 inline void set_grad_enabled(bool on) { detail::grad_enabled_flag() = on; }
 
-// Scoped: no graph is recorded while it lives (evaluation, optimizer updates).
+/// Scoped: no graph is recorded while it lives (evaluation, optimizer updates).
 class NoGradGuard {
  public:
   NoGradGuard() : prev_(is_grad_enabled()) { set_grad_enabled(false); }
@@ -45,8 +46,8 @@ class GradModeGuard {
 inline bool is_anomaly_enabled() { return detail::anomaly_flag().load(std::memory_order_relaxed); }
 inline void set_detect_anomaly(bool on) { detail::anomaly_flag().store(on); }
 
-// Scoped anomaly detection: the first op whose forward or backward yields a
-// NaN or Inf throws an error naming it.
+/// Scoped anomaly detection: the first op whose forward or backward yields a
+/// NaN or Inf throws an error naming it.
 class DetectAnomalyGuard {
  public:
   DetectAnomalyGuard() : prev_(is_anomaly_enabled()) { set_detect_anomaly(true); }

@@ -1,9 +1,10 @@
 #pragma once
-// Graph nodes. Every recorded op leaves one Node<T> behind: the edges to the
-// nodes of its inputs and a backward closure that maps the gradient of the
-// op's output to the gradients of its inputs. Backward closures are written
-// with differentiable ops, so running them with grad mode on records the
-// graph of the backward pass (double backward) for free.
+/// @file
+/// Graph nodes. Every recorded op leaves one Node<T> behind: the edges to the
+/// nodes of its inputs and a backward closure that maps the gradient of the
+/// op's output to the gradients of its inputs. Backward closures are written
+/// with differentiable ops, so running them with grad mode on records the
+/// graph of the backward pass (double backward) for free.
 #include <atomic>
 #include <cmath>
 #include <cstdint>
@@ -23,7 +24,7 @@ namespace strata::autograd {
 template <class T>
 using Grads = std::vector<Tensor<T>>;
 
-// Which inputs of an op need a gradient (an op may skip the others).
+/// Which inputs of an op need a gradient (an op may skip the others).
 class Needs {
  public:
   explicit Needs(uint32_t bits = 0) : bits_(bits) {}
@@ -39,25 +40,26 @@ inline uint64_t next_sequence_nr() {
   return seq.fetch_add(1, std::memory_order_relaxed);
 }
 
+/// A node of the autograd graph, one per recorded op: the edges to its inputs' nodes and its backward, apply().
 template <class T>
 struct Node {
   std::vector<std::shared_ptr<Node<T>>> next;  // one per input; null when that input needs no gradient
   uint64_t sequence_nr = next_sequence_nr();   // later ops run first in backward
-  // The output whose gradient backward() also stores (Tensor::retain_grad);
-  // weak, so the graph does not keep the tensor alive.
+  /// The output whose gradient backward() also stores (Tensor::retain_grad);
+  /// weak, so the graph does not keep the tensor alive.
   std::weak_ptr<TensorImpl<T>> retained_output;
   virtual ~Node() = default;
   virtual std::string name() const = 0;
   virtual Grads<T> apply(const Tensor<T>& grad_output) = 0;
-  // False for ops whose backward is a raw kernel: create_graph through them is an error.
+  /// False for ops whose backward is a raw kernel: create_graph through them is an error.
   virtual bool supports_double_backward() const { return true; }
-  // Frees what was saved for backward (the graph after a backward without retain_graph).
+  /// Frees what was saved for backward (the graph after a backward without retain_graph).
   virtual void release() {}
   virtual bool released() const { return false; }
 };
 
-// A tensor saved for backward, with the storage version at save time, so that
-// an in-place write made in between is caught instead of used.
+/// A tensor saved for backward, with the storage version at save time, so that
+/// an in-place write made in between is caught instead of used.
 template <class T>
 class SavedTensor {
  public:
@@ -76,7 +78,7 @@ class SavedTensor {
   uint64_t version_ = 0;
 };
 
-// The node every built-in op uses: a name and a backward closure.
+/// The node every built-in op uses: a name and a backward closure.
 template <class T, class F>
 class FunctionNode final : public Node<T> {
  public:
@@ -100,7 +102,7 @@ class FunctionNode final : public Node<T> {
   bool double_;
 };
 
-// The sink for a leaf: adds the incoming gradient to leaf.grad.
+/// The sink for a leaf: adds the incoming gradient to leaf.grad.
 template <class T>
 class AccumulateGrad final : public Node<T> {
  public:
@@ -141,11 +143,11 @@ std::shared_ptr<Node<T>> edge_of(const Tensor<T>& t) {
 }
 }  // namespace detail
 
-// Records `out` as the result of op `name` applied to `inputs` (any range of
-// Tensor<T>). backward(grad_out, needs) returns one gradient per input
-// (undefined where needs[i] is false). Does nothing when grad mode is off, no
-// input requires a gradient, or T is not differentiable. `out` must be a
-// tensor the op just created.
+/// Records `out` as the result of op `name` applied to `inputs` (any range of
+/// Tensor<T>). backward(grad_out, needs) returns one gradient per input
+/// (undefined where needs[i] is false). Does nothing when grad mode is off, no
+/// input requires a gradient, or T is not differentiable. `out` must be a
+/// tensor the op just created.
 template <class T, class Inputs, class F>
 Tensor<T> record_inputs(const char* name, Tensor<T> out, const Inputs& inputs, F backward,
                         bool double_differentiable = true) {

@@ -1,7 +1,8 @@
 #pragma once
-// operator<< in PyTorch's style: "tensor([[1.0000, 2.0000], ...])" with
-// aligned columns, "..." summaries above 1000 elements, and the dtype,
-// requires_grad and grad_fn noted after the values.
+/// @file
+/// operator<< in PyTorch's style: "tensor([[1.0000, 2.0000], ...])" with
+/// aligned columns, "..." summaries above 1000 elements, and the dtype,
+/// requires_grad and grad_fn noted after the values.
 #include <cmath>
 #include <cstdio>
 #include <ostream>

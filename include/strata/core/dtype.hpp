@@ -1,6 +1,7 @@
 #pragma once
-// Element types. A Tensor's element type is fixed at compile time; the runtime
-// Dtype tag exists for files (safetensors, npy) and messages.
+/// @file
+/// Element types. A Tensor's element type is fixed at compile time; the runtime
+/// Dtype tag exists for files (safetensors, npy) and messages.
 #include <Eigen/Core>
 #include <cstdint>
 #include <string_view>
@@ -8,25 +9,31 @@
 
 namespace strata {
 
+/// The 16-bit brain float (Eigen's), for storage and conversion.
 using bfloat16 = Eigen::bfloat16;
 
+/// Runtime tag of an element type: float, double, bfloat16, int64_t, int32_t, uint8_t, bool.
 enum class Dtype { f32, f64, bf16, i64, i32, u8, boolean };
 
+/// Whether a Tensor can hold T: float, double, bfloat16, int64_t, int32_t, uint8_t or bool.
 template <class T>
 inline constexpr bool is_supported_v =
     std::is_same_v<T, float> || std::is_same_v<T, double> || std::is_same_v<T, bfloat16> ||
     std::is_same_v<T, int64_t> || std::is_same_v<T, int32_t> || std::is_same_v<T, uint8_t> ||
     std::is_same_v<T, bool>;
 
-// Types autograd works on. bfloat16 is storage and conversion only.
+/// Types autograd works on. bfloat16 is storage and conversion only.
 template <class T>
 inline constexpr bool is_differentiable_v = std::is_same_v<T, float> || std::is_same_v<T, double>;
 
+/// A type a Tensor can hold (is_supported_v).
 template <class T>
 concept Element = is_supported_v<T>;
+/// A type autograd works on (is_differentiable_v): float or double.
 template <class T>
 concept Floating = is_differentiable_v<T>;
 
+/// The Dtype tag of T.
 template <class T>
 constexpr Dtype dtype_of() {
   static_assert(is_supported_v<T>, "strata: unsupported element type");
@@ -39,6 +46,7 @@ constexpr Dtype dtype_of() {
   else return Dtype::boolean;
 }
 
+/// The name of `d` as PyTorch spells it (without "torch."): float32, float64, bfloat16, int64, int32, uint8, bool.
 constexpr std::string_view dtype_name(Dtype d) {
   switch (d) {
     case Dtype::f32: return "float32";
@@ -52,6 +60,7 @@ constexpr std::string_view dtype_name(Dtype d) {
   return "?";
 }
 
+/// The size of one element of `d`, in bytes.
 constexpr std::size_t dtype_size(Dtype d) {
   switch (d) {
     case Dtype::f32: case Dtype::i32: return 4;
@@ -62,7 +71,7 @@ constexpr std::size_t dtype_size(Dtype d) {
   return 0;
 }
 
-// Converts between element types; bfloat16 goes through float.
+/// Converts between element types; bfloat16 goes through float.
 template <class U, class T>
 inline U convert(T v) {
   if constexpr (std::is_same_v<T, U>) return v;

@@ -1,8 +1,9 @@
 #pragma once
-// Counter-based random numbers (Philox4x32-10, Salmon et al., SC'11). Element i
-// of a draw is a pure function of (seed, offset + i), so results do not depend
-// on how the work is split over threads, and a generator's whole state is two
-// integers that a checkpoint can store.
+/// @file
+/// Counter-based random numbers (Philox4x32-10, Salmon et al., SC'11). Element i
+/// of a draw is a pure function of (seed, offset + i), so results do not depend
+/// on how the work is split over threads, and a generator's whole state is two
+/// integers that a checkpoint can store.
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -32,27 +33,34 @@ inline double unit_double(uint32_t hi, uint32_t lo) {
 }
 }  // namespace detail
 
+/// A Philox4x32-10 random stream whose whole state is a seed and an offset (the next counter).
 class Generator {
  public:
+  /// A generator at offset 0 of `seed`.
   explicit Generator(uint64_t seed = 0x5eed) : seed_(seed) {}
 
+  /// The seed.
   uint64_t seed() const { return seed_; }
+  /// The first counter the next draw will use.
   uint64_t offset() const { return offset_; }
+  /// Restarts at offset 0 of `seed`.
   void manual_seed(uint64_t seed) { seed_ = seed; offset_ = 0; }
+  /// Restores a state saved from seed() and offset() (as a checkpoint does).
   void set_state(uint64_t seed, uint64_t offset) { seed_ = seed; offset_ = offset; }
 
-  // Claims n counters for one draw and returns the first.
+  /// Claims n counters for one draw and returns the first.
   uint64_t reserve(uint64_t n) {
     uint64_t base = offset_;
     offset_ += n;
     return base;
   }
 
-  // The i-th value of a draw that started at `base`: uniform in [0,1) and standard normal.
+  /// The i-th value of a draw that started at `base`: uniform in [0,1) and standard normal.
   double uniform_at(uint64_t base, uint64_t i) const {
     auto r = detail::philox4x32(base + i, 0, seed_);
     return detail::unit_double(r[0], r[1]);
   }
+  /// The i-th standard-normal value of a draw that started at `base` (Box-Muller on one counter's bits).
   double normal_at(uint64_t base, uint64_t i) const {
     auto r = detail::philox4x32(base + i, 0, seed_);
     double u1 = 1.0 - detail::unit_double(r[0], r[1]);  // (0, 1]: log is finite
@@ -65,11 +73,12 @@ class Generator {
   uint64_t offset_ = 0;
 };
 
-// The generator factories use when none is passed.
+/// The generator factories use when none is passed.
 inline Generator& default_generator() {
   static Generator g;
   return g;
 }
+/// Restarts the default generator at offset 0 of `seed`.
 inline void manual_seed(uint64_t seed) { default_generator().manual_seed(seed); }
 
 }  // namespace strata

@@ -1,8 +1,9 @@
 #pragma once
-// Strided iteration shared by every elementwise kernel and reduction: walks a
-// shape in row-major order over N operands with their own strides and hands
-// out innermost runs (offsets, inner strides, length) so kernels keep a tight
-// inner loop.
+/// @file
+/// Strided iteration shared by every elementwise kernel and reduction: walks a
+/// shape in row-major order over N operands with their own strides and hands
+/// out innermost runs (offsets, inner strides, length) so kernels keep a tight
+/// inner loop.
 #include <array>
 #include <cstdint>
 

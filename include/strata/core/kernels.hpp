@@ -1,7 +1,8 @@
 #pragma once
-// Elementwise kernels: map (one input) and zip (two inputs, broadcast) into a
-// fresh contiguous tensor, parallel over fixed chunks. Every elementwise op
-// in ops/ is one of these plus its backward rule.
+/// @file
+/// Elementwise kernels: map (one input) and zip (two inputs, broadcast) into a
+/// fresh contiguous tensor, parallel over fixed chunks. Every elementwise op
+/// in ops/ is one of these plus its backward rule.
 #include <array>
 #include <cstdint>
 

@@ -1,8 +1,9 @@
 #pragma once
-// Threads. One setting drives every pool the library touches (OpenMP, Eigen,
-// OpenBLAS when linked). Work is cut into chunks whose boundaries depend on
-// the problem size only, never on the thread count, so results are bitwise
-// the same for any number of threads.
+/// @file
+/// Threads. One setting drives every pool the library touches (OpenMP, Eigen,
+/// OpenBLAS when linked). Work is cut into chunks whose boundaries depend on
+/// the problem size only, never on the thread count, so results are bitwise
+/// the same for any number of threads.
 #include <omp.h>
 
 #include <Eigen/Core>
@@ -16,6 +17,7 @@
 
 #include "error.hpp"
 
+/// OpenBLAS's thread setter, declared weak: null unless OpenBLAS is linked.
 extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 
 namespace strata {
@@ -54,19 +56,21 @@ inline ThreadState& thread_state() {
 }
 }  // namespace detail
 
+/// Sets the number of threads of OpenMP and OpenBLAS (Eigen stays single-threaded); raises below 1.
 inline void set_num_threads(int n) {
   check<ValueError>(n >= 1, "set_num_threads: expected at least 1 thread, got ", n);
   auto& s = detail::thread_state();
   s.n = n;
   s.apply();
 }
+/// The number of threads parallel work runs on (by default the physical cores).
 inline int get_num_threads() { return detail::thread_state().n; }
 
-// Below this many elements an op runs on the calling thread.
+/// Below this many elements an op runs on the calling thread.
 inline constexpr int64_t kParallelThreshold = 32768;
 
-// Runs fn(lo, hi) over [0, n) in chunks of `grain` (the last may be shorter).
-// fn must not throw: validate before calling.
+/// Runs fn(lo, hi) over [0, n) in chunks of `grain` (the last may be shorter).
+/// fn must not throw: validate before calling.
 template <class Fn>
 void parallel_for(int64_t n, int64_t grain, Fn&& fn) {
   if (n <= 0) return;
@@ -80,7 +84,7 @@ void parallel_for(int64_t n, int64_t grain, Fn&& fn) {
   for (int64_t c = 0; c < chunks; ++c) fn(c * grain, std::min(n, (c + 1) * grain));
 }
 
-// Grain for elementwise work: serial below the threshold.
+/// Grain for elementwise work: serial below the threshold.
 inline int64_t elementwise_grain(int64_t n) {
   if (n < kParallelThreshold) return std::max<int64_t>(n, 1);
   return std::max<int64_t>(kParallelThreshold / 2, n / (4 * get_num_threads()));

@@ -1,8 +1,9 @@
 #pragma once
-// Scoped profiler: per-op (and per-module) forward and backward wall time and
-// call counts, plus the allocator's peak. Off by default; when off, a scope
-// costs one relaxed atomic load. Times are inclusive: a composite op's time
-// contains the ops it calls, which are listed too.
+/// @file
+/// Scoped profiler: per-op (and per-module) forward and backward wall time and
+/// call counts, plus the allocator's peak. Off by default; when off, a scope
+/// costs one relaxed atomic load. Times are inclusive: a composite op's time
+/// contains the ops it calls, which are listed too.
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -17,23 +18,34 @@
 
 namespace strata::profiler {
 
+/// Which pass a time was spent in.
 enum class Phase { forward, backward };
 
+/// The totals of one op (or module) in one phase.
 struct Entry {
+  /// The op or module.
   std::string name;
+  /// The pass.
   Phase phase;
+  /// The number of timed calls.
   int64_t calls = 0;
+  /// Their total wall time, in milliseconds.
   double total_ms = 0;
 };
 
+/// The process-wide table of totals that every Scope adds to.
 class Registry {
  public:
+  /// The one registry, never destroyed.
   static Registry& instance() {
     static Registry* r = new Registry;
     return *r;
   }
+  /// Whether the profiler is on.
   bool enabled() const { return enabled_.load(std::memory_order_relaxed); }
+  /// Turns the profiler on or off.
   void set_enabled(bool on) { enabled_.store(on); }
+  /// Adds one call of `ms` milliseconds to the totals of `name` in `phase`.
   void add(const std::string& name, Phase phase, double ms) {
     std::lock_guard<std::mutex> lock(mu_);
     auto& e = entries_[{name, phase}];
@@ -42,12 +54,13 @@ class Registry {
     ++e.calls;
     e.total_ms += ms;
   }
+  /// Empties the totals and restarts the allocator's peak.
   void reset() {
     std::lock_guard<std::mutex> lock(mu_);
     entries_.clear();
     reset_peak_memory();
   }
-  // Sorted by total time, largest first.
+  /// The totals, sorted by total time, largest first.
   std::vector<Entry> entries() const {
     std::lock_guard<std::mutex> lock(mu_);
     std::vector<Entry> out;
@@ -62,13 +75,17 @@ class Registry {
   std::map<std::pair<std::string, Phase>, Entry> entries_;
 };
 
+/// Whether the profiler is on.
 inline bool enabled() { return Registry::instance().enabled(); }
+/// The totals, sorted by total time, largest first.
 inline std::vector<Entry> entries() { return Registry::instance().entries(); }
+/// Empties the totals and restarts the allocator's peak.
 inline void reset() { Registry::instance().reset(); }
 
-// Times the enclosing block under `name` when the profiler is on.
+/// Times the enclosing block under `name` when the profiler is on.
 class Scope {
  public:
+  /// Starts timing under `name` in `phase` if the profiler is on.
   explicit Scope(const char* name, Phase phase = Phase::forward) {
     if (!enabled()) return;
     active_ = true;
@@ -76,9 +93,11 @@ class Scope {
     phase_ = phase;
     start_ = std::chrono::steady_clock::now();
   }
+  /// The same for a name built at run time, kept only when the profiler is on.
   Scope(std::string name, Phase phase) : Scope("", phase) {
     if (active_) name_ = std::move(name);
   }
+  /// Adds the time since construction to the totals, if the profiler was on then.
   ~Scope() {
     if (!active_) return;
     double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_).count();
@@ -94,18 +113,21 @@ class Scope {
   std::chrono::steady_clock::time_point start_;
 };
 
-// Turns the profiler on for its lifetime and starts from empty counters.
+/// Turns the profiler on for its lifetime and starts from empty counters.
 class Session {
  public:
+  /// Empties the totals and turns the profiler on.
   Session() {
     reset();
     Registry::instance().set_enabled(true);
   }
+  /// Turns the profiler off; the totals stay readable.
   ~Session() { Registry::instance().set_enabled(false); }
   Session(const Session&) = delete;
   Session& operator=(const Session&) = delete;
 };
 
+/// Prints the totals as a table (op, phase, calls, total and per-call ms), then the allocator's MiB.
 inline void print(std::ostream& os) {
   char line[160];
   std::snprintf(line, sizeof line, "%-32s %-9s %10s %12s %12s\n", "op", "phase", "calls", "total ms", "ms/call");

@@ -1,6 +1,7 @@
 #pragma once
-// Storage: a ref-counted buffer shared by a tensor and all its views, with the
-// version counter autograd uses to detect in-place writes to saved tensors.
+/// @file
+/// Storage: a ref-counted buffer shared by a tensor and all its views, with the
+/// version counter autograd uses to detect in-place writes to saved tensors.
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
@@ -11,23 +12,29 @@
 
 namespace strata {
 
+/// A buffer shared by a tensor and all its views, with the version counter of its in-place writes.
 class Storage {
  public:
-  // Owned, 64-byte aligned, uninitialized.
+  /// Owned, 64-byte aligned, uninitialized.
   explicit Storage(std::size_t nbytes) : nbytes_(nbytes), data_(CachingAllocator::instance().allocate(nbytes)) {}
-  // Borrowed memory (an mmap, a caller's buffer); `release` runs when the last view dies.
+  /// Borrowed memory (an mmap, a caller's buffer); `release` runs when the last view dies.
   Storage(void* data, std::size_t nbytes, std::function<void(void*)> release)
       : nbytes_(nbytes), data_(data), release_(std::move(release)) {}
   Storage(const Storage&) = delete;
   Storage& operator=(const Storage&) = delete;
+  /// Runs `release` on borrowed memory, or hands an owned block back to the allocator.
   ~Storage() {
     if (release_) release_(data_);
     else CachingAllocator::instance().deallocate(data_, nbytes_);
   }
 
+  /// Start of the buffer.
   void* data() const { return data_; }
+  /// Size of the buffer, in bytes.
   std::size_t nbytes() const { return nbytes_; }
+  /// The number of in-place writes so far.
   uint64_t version() const { return version_.load(std::memory_order_relaxed); }
+  /// Counts one in-place write.
   void bump_version() { version_.fetch_add(1, std::memory_order_relaxed); }
 
  private:

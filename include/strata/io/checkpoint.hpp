@@ -1,13 +1,14 @@
 #pragma once
-// Checkpoint files: one safetensors file holding named tensors (model,
-// optimizer moments, EMA, ...) and, in its metadata, a JSON document (step,
-// RNG and loader state, the run's config) plus a format version.
-//
-// Writing is crash-safe: the bytes go to a temporary file in the same folder,
-// are flushed and fsync'ed, and the file is renamed over the target (an
-// atomic step on POSIX), then the folder is fsync'ed so the rename itself
-// survives a power cut. A process killed at any point leaves either the old
-// checkpoint or the new one, never a torn file.
+/// @file
+/// Checkpoint files: one safetensors file holding named tensors (model,
+/// optimizer moments, EMA, ...) and, in its metadata, a JSON document (step,
+/// RNG and loader state, the run's config) plus a format version.
+///
+/// Writing is crash-safe: the bytes go to a temporary file in the same folder,
+/// are flushed and fsync'ed, and the file is renamed over the target (an
+/// atomic step on POSIX), then the folder is fsync'ed so the rename itself
+/// survives a power cut. A process killed at any point leaves either the old
+/// checkpoint or the new one, never a torn file.
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -48,8 +49,8 @@ inline void fsync_directory(const std::filesystem::path& dir) {
 }
 }  // namespace detail
 
-// A safetensors file written crash-safely (see the header comment), with
-// exactly the metadata given: for weight files that are not checkpoints.
+/// A safetensors file written crash-safely (see the header comment), with
+/// exactly the metadata given: for weight files that are not checkpoints.
 inline void save_safetensors_atomic(const std::string& path, const std::vector<TensorEntry>& entries,
                                     const Metadata& metadata = {}) {
   namespace fs = std::filesystem;
@@ -71,7 +72,7 @@ inline void save_safetensors_atomic(const std::string& path, const std::vector<T
   detail::fsync_directory(dir);
 }
 
-// Writes `data` to `path` atomically (see the header comment).
+/// Writes `data` to `path` atomically (see the header comment).
 inline void save_checkpoint(const std::string& path, const CheckpointData& data) {
   Metadata meta;
   meta[kCheckpointVersionKey] = std::to_string(kCheckpointFormatVersion);
@@ -79,7 +80,7 @@ inline void save_checkpoint(const std::string& path, const CheckpointData& data)
   save_safetensors_atomic(path, data.tensors, meta);
 }
 
-// A checkpoint opened for reading: its tensors by section and its JSON.
+/// A checkpoint opened for reading: its tensors by section and its JSON.
 class CheckpointFile {
  public:
   explicit CheckpointFile(const std::string& path) : file_(path) {
@@ -108,7 +109,7 @@ class CheckpointFile {
   const nlohmann::json& meta() const { return meta_; }
   const SafetensorsFile& file() const { return file_; }
 
-  // The tensors whose names start with `prefix`, prefix removed (copies).
+  /// The tensors whose names start with `prefix`, prefix removed (copies).
   template <Element T>
   std::vector<std::pair<std::string, Tensor<T>>> section(const std::string& prefix) const {
     std::vector<std::pair<std::string, Tensor<T>>> out;
@@ -123,9 +124,9 @@ class CheckpointFile {
   int version_ = 0;
 };
 
-// A folder of checkpoints "checkpoint-<step>.safetensors": saves, keeps the
-// last N, and lists them. What --resume does with them is the training
-// loop's resume policy (train::plan_resume in strata/train/loop.hpp).
+/// A folder of checkpoints "checkpoint-<step>.safetensors": saves, keeps the
+/// last N, and lists them. What --resume does with them is the training
+/// loop's resume policy (train::plan_resume in strata/train/loop.hpp).
 class CheckpointManager {
  public:
   explicit CheckpointManager(std::string dir, int keep_last = 3) : dir_(std::move(dir)), keep_(keep_last) {
@@ -147,7 +148,7 @@ class CheckpointManager {
     return path;
   }
 
-  // Steps that have a checkpoint file, oldest first (temporary files ignored).
+  /// Steps that have a checkpoint file, oldest first (temporary files ignored).
   std::vector<int64_t> steps() const {
     std::vector<int64_t> out;
     for (const auto& e : std::filesystem::directory_iterator(dir_)) {
@@ -162,8 +163,8 @@ class CheckpointManager {
     return out;
   }
 
-  // The newest checkpoint that opens cleanly, if any (a query; the policy
-  // that says which ones it passed over is train::plan_resume).
+  /// The newest checkpoint that opens cleanly, if any (a query; the policy
+  /// that says which ones it passed over is train::plan_resume).
   std::optional<std::string> latest() const {
     auto s = steps();
     for (auto it = s.rbegin(); it != s.rend(); ++it) {

@@ -1,8 +1,9 @@
 #pragma once
-// Files for the parsers and writers: a memory mapping with RAII (readers hand
-// out zero-copy tensors into it) and a plain writer with fsync (checkpoints
-// build their temp-file-and-rename on it). POSIX only. Every failure is an
-// IoError naming the path and the system's reason.
+/// @file
+/// Files for the parsers and writers: a memory mapping with RAII (readers hand
+/// out zero-copy tensors into it) and a plain writer with fsync (checkpoints
+/// build their temp-file-and-rename on it). POSIX only. Every failure is an
+/// IoError naming the path and the system's reason.
 #include <fcntl.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
@@ -27,11 +28,11 @@ namespace detail {
 }
 }  // namespace detail
 
-// A whole file mapped into memory. copy_on_write maps the pages writable but
-// private: tensors handed out over them can be modified in place (strata's
-// tensors are mutable) while the file itself never changes. If another process
-// truncates the file while it is mapped, touching the lost pages raises
-// SIGBUS; that is inherent to mmap.
+/// A whole file mapped into memory. copy_on_write maps the pages writable but
+/// private: tensors handed out over them can be modified in place (strata's
+/// tensors are mutable) while the file itself never changes. If another process
+/// truncates the file while it is mapped, touching the lost pages raises
+/// SIGBUS; that is inherent to mmap.
 class MappedFile {
  public:
   enum class Access { read_only, copy_on_write };
@@ -78,7 +79,7 @@ class MappedFile {
   ~MappedFile() { unmap(); }
 
   const std::byte* data() const { return data_; }
-  // Writable only for Access::copy_on_write (writing a read_only mapping faults).
+  /// Writable only for Access::copy_on_write (writing a read_only mapping faults).
   std::byte* mutable_data() const { return data_; }
   std::size_t size() const { return size_; }
   std::span<const std::byte> bytes() const { return {data_, size_}; }
@@ -95,9 +96,9 @@ class MappedFile {
   std::size_t size_ = 0;
 };
 
-// Writes a file from the start (created or truncated). close() reports the
-// errors a lazy filesystem only reports there; the destructor closes quietly,
-// so a writer dropped by an exception never throws a second time.
+/// Writes a file from the start (created or truncated). close() reports the
+/// errors a lazy filesystem only reports there; the destructor closes quietly,
+/// so a writer dropped by an exception never throws a second time.
 class FileWriter {
  public:
   explicit FileWriter(std::string path) : path_(std::move(path)) {
@@ -127,7 +128,7 @@ class FileWriter {
   void write(std::span<const std::byte> b) { write(b.data(), b.size()); }
   void write(std::string_view s) { write(s.data(), s.size()); }
 
-  // Data and metadata on the disk (fsync) before returning.
+  /// Data and metadata on the disk (fsync) before returning.
   void sync() {
     check<IoError>(fd_ >= 0, "cannot sync '", path_, "': the file is already closed");
     if (::fsync(fd_) != 0) detail::throw_errno("cannot sync", path_, errno);
@@ -158,7 +159,7 @@ inline void write_file(const std::string& path, std::string_view bytes) {
   w.close();
 }
 
-// The whole file as bytes in a string (for small files; large ones are mapped).
+/// The whole file as bytes in a string (for small files; large ones are mapped).
 inline std::string read_file(const std::string& path) {
   MappedFile m(path);
   return std::string(reinterpret_cast<const char*>(m.data()), m.size());

@@ -1,7 +1,8 @@
 #pragma once
-// Element types as files store them. A file can hold float16, which strata has
-// no tensor type for, so files get their own tag (core's Dtype stays the list
-// of tensor types); float16 is read by converting (get_as<float>).
+/// @file
+/// Element types as files store them. A file can hold float16, which strata has
+/// no tensor type for, so files get their own tag (core's Dtype stays the list
+/// of tensor types); float16 is read by converting (get_as<float>).
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -35,7 +36,7 @@ constexpr std::size_t file_dtype_size(FileDtype d) {
   return 0;
 }
 
-// The safetensors spelling, also used in messages.
+/// The safetensors spelling, also used in messages.
 constexpr std::string_view file_dtype_name(FileDtype d) {
   switch (d) {
     case FileDtype::f32: return "F32";

@@ -1,17 +1,20 @@
 #pragma once
-// NumPy .npy files: read format versions 1.0 and 2.0, write 1.0.
-//
-// Layout (numpy/lib/format.py): "\x93NUMPY", major, minor, header length
-// (u16 LE in 1.0, u32 LE in 2.0), then an ASCII Python dict literal such as
-//   {'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }
-// padded with spaces and ended by '\n' so the data starts at a multiple of 64,
-// then the data. Little-endian descriptors only ('<f4' '<f8' '<i8' '<i4' '<u1'
-// '<b1' '|u1' '|b1', and '<f2' read through load_npy_as), C order only.
-//
-// The writer lays the header out as numpy >= 1.22 does (the same 21 spare
-// spaces for growing the first axis, then the padding), so its files match
-// np.save byte for byte. The reader parses the dict by hand and treats every
-// byte as hostile: each problem is an IoError saying what is wrong.
+/// @file
+/// NumPy .npy files: read format versions 1.0 and 2.0, write 1.0.
+///
+/// Layout (numpy/lib/format.py): "\x93NUMPY", major, minor, header length
+/// (u16 LE in 1.0, u32 LE in 2.0), then an ASCII Python dict literal such as
+/// @verbatim
+///   {'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }
+/// @endverbatim
+/// padded with spaces and ended by '\n' so the data starts at a multiple of 64,
+/// then the data. Little-endian descriptors only ('<f4' '<f8' '<i8' '<i4' '<u1'
+/// '<b1' '|u1' '|b1', and '<f2' read through load_npy_as), C order only.
+///
+/// The writer lays the header out as numpy >= 1.22 does (the same 21 spare
+/// spaces for growing the first axis, then the padding), so its files match
+/// np.save byte for byte. The reader parses the dict by hand and treats every
+/// byte as hostile: each problem is an IoError saying what is wrong.
 #include <cctype>
 #include <cstdint>
 #include <cstring>
@@ -36,7 +39,7 @@ struct NpyHeader {
   int major = 1, minor = 0;
 };
 
-// Headers are a few hundred bytes; numpy itself refuses more than 10000 by default.
+/// Headers are a few hundred bytes; numpy itself refuses more than 10000 by default.
 inline constexpr std::size_t kNpyMaxHeader = 1 << 20;
 
 namespace detail {
@@ -198,8 +201,8 @@ class NpyDictParser {
 
 }  // namespace detail
 
-// Parses and checks the header, including that the data that follows has
-// exactly the bytes the dtype and shape need.
+/// Parses and checks the header, including that the data that follows has
+/// exactly the bytes the dtype and shape need.
 inline NpyHeader parse_npy_header(std::span<const std::byte> file, const std::string& name = "<memory>") {
   const std::string where = strata::detail::cat("npy: '", name, "': ");
   auto fail = [&](auto&&... a) { throw IoError(strata::detail::cat(where, a...)); };
@@ -240,7 +243,7 @@ inline NpyHeader parse_npy_header(std::span<const std::byte> file, const std::st
   return h;
 }
 
-// The array as T; T must be the file's dtype (DtypeError otherwise).
+/// The array as T; T must be the file's dtype (DtypeError otherwise).
 template <Element T>
 Tensor<T> npy_from_bytes(std::span<const std::byte> file, const std::string& name = "<memory>") {
   NpyHeader h = parse_npy_header(file, name);
@@ -254,7 +257,7 @@ Tensor<T> npy_from_bytes(std::span<const std::byte> file, const std::string& nam
   return out;
 }
 
-// The array converted to U from whatever the file holds.
+/// The array converted to U from whatever the file holds.
 template <Element U>
 Tensor<U> npy_from_bytes_as(std::span<const std::byte> file, const std::string& name = "<memory>") {
   NpyHeader h = parse_npy_header(file, name);
@@ -275,7 +278,7 @@ Tensor<U> load_npy_as(const std::string& path) {
   return npy_from_bytes_as<U>(m.bytes(), path);
 }
 
-// Format 1.0, numpy's exact layout.
+/// Format 1.0, numpy's exact layout.
 template <Element T>
 std::string npy_to_bytes(const Tensor<T>& t) {
   static_assert(!std::is_same_v<T, bfloat16>, "npy: numpy has no bfloat16; convert with .to<float>() first");

@@ -1,27 +1,30 @@
 #pragma once
-// safetensors: read (memory-mapped, zero-copy views or copies) and write.
-//
-// The format: 8 bytes little-endian u64 N, then N bytes of JSON
-//   {"__metadata__": {"k": "v"}, "name": {"dtype": "F32", "shape": [2, 3], "data_offsets": [begin, end]}, ...}
-// then the data buffer; offsets are relative to the buffer's start, tensors are
-// row-major little-endian, and the tensors must cover the buffer exactly.
-//
-// The writer follows the Rust reference implementation (huggingface/safetensors,
-// safetensors/src/tensor.rs, `prepare` and `Metadata::serialize`), so that its
-// files match the reference byte for byte:
-//   - tensors are sorted by dtype alignment, largest first, then by name; the
-//     rank is the reference's Dtype enum order (I64 > F64 > F32 > I32 > BF16 >
-//     F16 > U8 > BOOL), and the data buffer is laid out in that order;
-//   - the header is compact JSON: "__metadata__" first (left out when empty, as
-//     the reference does for None), then the tensors in buffer order, each
-//     {"dtype":..,"shape":[..],"data_offsets":[b,e]} in that key order;
-//   - the header is padded with spaces to a multiple of 8 bytes.
-// One deliberate choice where the reference has none: metadata keys are
-// written sorted (the reference's HashMap order is unspecified).
-//
-// The reader treats every byte as hostile: each way a file can be wrong is an
-// IoError saying what is wrong, before anything is allocated from its numbers
-// (the header is checked as it streams by: safetensors_header.hpp).
+/// @file
+/// safetensors: read (memory-mapped, zero-copy views or copies) and write.
+///
+/// The format: 8 bytes little-endian u64 N, then N bytes of JSON
+/// @verbatim
+///   {"__metadata__": {"k": "v"}, "name": {"dtype": "F32", "shape": [2, 3], "data_offsets": [begin, end]}, ...}
+/// @endverbatim
+/// then the data buffer; offsets are relative to the buffer's start, tensors are
+/// row-major little-endian, and the tensors must cover the buffer exactly.
+///
+/// The writer follows the Rust reference implementation (huggingface/safetensors,
+/// safetensors/src/tensor.rs, `prepare` and `Metadata::serialize`), so that its
+/// files match the reference byte for byte:
+///   - tensors are sorted by dtype alignment, largest first, then by name; the
+///     rank is the reference's Dtype enum order (I64 > F64 > F32 > I32 > BF16 >
+///     F16 > U8 > BOOL), and the data buffer is laid out in that order;
+///   - the header is compact JSON: "__metadata__" first (left out when empty, as
+///     the reference does for None), then the tensors in buffer order, each
+///     {"dtype":..,"shape":[..],"data_offsets":[b,e]} in that key order;
+///   - the header is padded with spaces to a multiple of 8 bytes.
+/// One deliberate choice where the reference has none: metadata keys are
+/// written sorted (the reference's HashMap order is unspecified).
+///
+/// The reader treats every byte as hostile: each way a file can be wrong is an
+/// IoError saying what is wrong, before anything is allocated from its numbers
+/// (the header is checked as it streams by: safetensors_header.hpp).
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
@@ -46,11 +49,11 @@
 
 namespace strata::io {
 
-// Largest header the reader accepts (the reference's limit).
+/// Largest header the reader accepts (the reference's limit).
 inline constexpr uint64_t kSafetensorsMaxHeader = 100'000'000;
 
-// A tensor for the writer, type-erased: name, dtype, shape and its row-major
-// bytes. `keep` owns whatever `bytes` points into.
+/// A tensor for the writer, type-erased: name, dtype, shape and its row-major
+/// bytes. `keep` owns whatever `bytes` points into.
 struct TensorEntry {
   std::string name;
   FileDtype dtype = FileDtype::f32;
@@ -58,7 +61,7 @@ struct TensorEntry {
   std::span<const std::byte> bytes;
   std::shared_ptr<const void> keep;
 
-  // No copy when `t` is already contiguous; the entry keeps its storage alive.
+  /// No copy when `t` is already contiguous; the entry keeps its storage alive.
   template <Element T>
   static TensorEntry from(std::string name, const Tensor<T>& t) {
     Tensor<T> c = t.detach().contiguous();
@@ -70,7 +73,7 @@ struct TensorEntry {
     e.keep = c.storage();
     return e;
   }
-  // Bytes given as they are to be stored (e.g. F16, which has no tensor type).
+  /// Bytes given as they are to be stored (e.g. F16, which has no tensor type).
   static TensorEntry raw(std::string name, FileDtype dtype, std::vector<int64_t> shape, std::vector<std::byte> bytes) {
     auto owned = std::make_shared<std::vector<std::byte>>(std::move(bytes));
     TensorEntry e;
@@ -188,7 +191,7 @@ inline std::string le_u64(uint64_t v) {
 
 }  // namespace detail
 
-// Writes the file's bytes through `w` (checkpoints pass a temp file they sync and rename).
+/// Writes the file's bytes through `w` (checkpoints pass a temp file they sync and rename).
 inline void write_safetensors(FileWriter& w, const std::vector<TensorEntry>& entries, const Metadata& metadata = {}) {
   auto p = detail::prepare_safetensors(entries, metadata);
   w.write(detail::le_u64(p.header.size()));
@@ -210,18 +213,18 @@ inline void save_safetensors(const std::string& path, const std::vector<TensorEn
   w.close();
 }
 
-// A module's state_dict() (or any named tensors of one type).
+/// A module's state_dict() (or any named tensors of one type).
 template <Element T>
 void save_safetensors(const std::string& path, const std::vector<std::pair<std::string, Tensor<T>>>& named,
                       const Metadata& metadata = {}) {
   save_safetensors(path, to_entries(named), metadata);
 }
 
-// A parsed safetensors file. Views it hands out share ownership of the bytes,
-// so they stay valid after the SafetensorsFile is gone.
+/// A parsed safetensors file. Views it hands out share ownership of the bytes,
+/// so they stay valid after the SafetensorsFile is gone.
 class SafetensorsFile {
  public:
-  // Maps the file (copy-on-write: views may be modified in place; the file never changes).
+  /// Maps the file (copy-on-write: views may be modified in place; the file never changes).
   explicit SafetensorsFile(const std::string& path) : path_(path) {
     auto m = std::make_shared<MappedFile>(path, MappedFile::Access::copy_on_write);
     base_ = m->mutable_data();
@@ -229,14 +232,14 @@ class SafetensorsFile {
     owner_ = std::move(m);
     parse();
   }
-  // Parses bytes held in memory (the fuzzer and tests use this).
+  /// Parses bytes held in memory (the fuzzer and tests use this).
   static SafetensorsFile from_bytes(std::string bytes, std::string name = "<memory>") {
     auto s = std::make_shared<std::string>(std::move(bytes));
     return SafetensorsFile(s, reinterpret_cast<std::byte*>(s->data()), s->size(), std::move(name));
   }
 
   const std::string& path() const { return path_; }
-  // Tensor names, sorted.
+  /// Tensor names, sorted.
   std::vector<std::string> keys() const {
     std::vector<std::string> k;
     k.reserve(tensors_.size());
@@ -253,17 +256,17 @@ class SafetensorsFile {
   }
   FileDtype dtype(const std::string& name) const { return info(name).dtype; }
   const std::vector<int64_t>& shape(const std::string& name) const { return info(name).shape; }
-  // The tensor's bytes inside the file (row-major, little-endian).
+  /// The tensor's bytes inside the file (row-major, little-endian).
   std::span<const std::byte> bytes(const std::string& name) const {
     const auto& i = info(name);
     return {data_ + i.begin, static_cast<std::size_t>(i.end - i.begin)};
   }
-  // The whole file's bytes (the mapping, for a file).
+  /// The whole file's bytes (the mapping, for a file).
   std::span<const std::byte> file_bytes() const { return {base_, size_}; }
-  // Byte offset of the data buffer in the file.
+  /// Byte offset of the data buffer in the file.
   uint64_t data_offset() const { return static_cast<uint64_t>(data_ - base_); }
 
-  // Zero-copy: the tensor's storage is the file's memory (copy-on-write pages).
+  /// Zero-copy: the tensor's storage is the file's memory (copy-on-write pages).
   template <Element T>
   Tensor<T> view(const std::string& name) const {
     const auto& i = info(name);
@@ -278,7 +281,7 @@ class SafetensorsFile {
     Shape s(i.shape);
     return Tensor<T>(std::move(storage), s, contiguous_strides(s), 0);
   }
-  // A copy in fresh memory; T must be the file's dtype.
+  /// A copy in fresh memory; T must be the file's dtype.
   template <Element T>
   Tensor<T> get(const std::string& name) const {
     const auto& i = info(name);
@@ -289,8 +292,8 @@ class SafetensorsFile {
     if (n > 0) std::memcpy(static_cast<void*>(out.data()), data_ + i.begin, n);
     return out;
   }
-  // A copy converted to U from whatever the file holds (F16 -> float, F64 -> float, ...).
-  // Floating values that do not fit an integer U are an IoError.
+  /// A copy converted to U from whatever the file holds (F16 -> float, F64 -> float, ...).
+  /// Floating values that do not fit an integer U are an IoError.
   template <Element U>
   Tensor<U> get_as(const std::string& name) const {
     const auto& i = info(name);
@@ -298,7 +301,7 @@ class SafetensorsFile {
     detail::convert_elements(i.dtype, data_ + i.begin, static_cast<std::size_t>(out.numel()), out.data(), what(name));
     return out;
   }
-  // Every tensor converted to T, in keys() order: for Module::load_state_dict.
+  /// Every tensor converted to T, in keys() order: for Module::load_state_dict.
   template <Element T>
   std::vector<std::pair<std::string, Tensor<T>>> state_dict() const {
     std::vector<std::pair<std::string, Tensor<T>>> out;
@@ -306,7 +309,7 @@ class SafetensorsFile {
     for (const auto& kv : tensors_) out.emplace_back(kv.first, get_as<T>(kv.first));
     return out;
   }
-  // All tensors as writer entries over this file's bytes (no copy), to re-save or merge.
+  /// All tensors as writer entries over this file's bytes (no copy), to re-save or merge.
   std::vector<TensorEntry> entries() const {
     std::vector<TensorEntry> out;
     out.reserve(tensors_.size());
@@ -403,7 +406,7 @@ class SafetensorsFile {
   Metadata metadata_;
 };
 
-// Every tensor of a file converted to T (names as saved: a module's state_dict names).
+/// Every tensor of a file converted to T (names as saved: a module's state_dict names).
 template <Element T>
 std::vector<std::pair<std::string, Tensor<T>>> load_safetensors(const std::string& path) {
   return SafetensorsFile(path).state_dict<T>();

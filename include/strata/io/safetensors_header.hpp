@@ -1,13 +1,14 @@
 #pragma once
-// The safetensors JSON header, read as a stream of SAX events straight into
-// tensor entries and metadata, checking the schema as it goes.
-//
-// Why SAX rather than nlohmann's DOM: a DOM of a hostile 100 MB header (say
-// "[[[[..." or a 50-million-element shape) costs gigabytes before any check
-// can run. Here nothing is kept but the names, the metadata strings and at
-// most 8 dimensions per tensor, nesting is bounded (serde_json, which the
-// reference uses, stops at 128 levels), and a wrong value stops the parse at
-// once with a sentence saying what is wrong.
+/// @file
+/// The safetensors JSON header, read as a stream of SAX events straight into
+/// tensor entries and metadata, checking the schema as it goes.
+///
+/// Why SAX rather than nlohmann's DOM: a DOM of a hostile 100 MB header (say
+/// "[[[[..." or a 50-million-element shape) costs gigabytes before any check
+/// can run. Here nothing is kept but the names, the metadata strings and at
+/// most 8 dimensions per tensor, nesting is bounded (serde_json, which the
+/// reference uses, stops at 128 levels), and a wrong value stops the parse at
+/// once with a sentence saying what is wrong.
 #include <cstdint>
 #include <limits>
 #include <map>
@@ -31,8 +32,8 @@ struct SafetensorsInfo {
   uint64_t begin = 0, end = 0;  // relative to the data buffer
 };
 
-// A string read from a file, quoted for an error message: hostile values can
-// be long or hold control bytes, so at most 80 characters, control bytes as '?'.
+/// A string read from a file, quoted for an error message: hostile values can
+/// be long or hold control bytes, so at most 80 characters, control bytes as '?'.
 inline std::string quote_untrusted(std::string_view s) {
   std::string out = "'";
   for (std::size_t i = 0; i < s.size() && i < 80; ++i) {

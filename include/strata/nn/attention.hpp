@@ -1,20 +1,23 @@
 #pragma once
-// nn::MultiHeadAttention over strata::scaled_dot_product_attention, with
-// grouped-query attention (num_kv_heads), optional QK-norm, and a KV cache
-// for incremental decoding. Self-attention without QK-norm or a cache goes
-// through scaled_dot_product_attention_packed on the fused qkv projection:
-// no head split, no head merge, one gradient for the projection.
-//
-// Parameter names follow timm's Attention (as used by ViT and DiT), so those
-// checkpoints map one to one:
-//   self-attention:  "qkv"  [(H + 2·Hkv)·Dh, dim], output features ordered
-//                            q heads | k heads | v heads (timm's (3, H, Dh)
-//                            layout when Hkv = H)
-//   cross-attention: "q"    [H·Dh, dim]  and  "kv" [2·Hkv·Dh, kv_dim], k heads | v heads
-//   both:            "proj" [out_dim, H·Dh]; with QK-norm "q_norm", "k_norm"
-//                    (a LayerNorm or RMSNorm over the head dim Dh, shared by the heads)
-// Query head h reads KV head h / (H / Hkv) (the kernel's repeat_interleave
-// convention).
+/// @file
+/// nn::MultiHeadAttention over strata::scaled_dot_product_attention, with
+/// grouped-query attention (num_kv_heads), optional QK-norm, and a KV cache
+/// for incremental decoding. Self-attention without QK-norm or a cache goes
+/// through scaled_dot_product_attention_packed on the fused qkv projection:
+/// no head split, no head merge, one gradient for the projection.
+///
+/// Parameter names follow timm's Attention (as used by ViT and DiT), so those
+/// checkpoints map one to one:
+/// @verbatim
+///   self-attention:  "qkv"  [(H + 2·Hkv)·Dh, dim], output features ordered
+///                            q heads | k heads | v heads (timm's (3, H, Dh)
+///                            layout when Hkv = H)
+///   cross-attention: "q"    [H·Dh, dim]  and  "kv" [2·Hkv·Dh, kv_dim], k heads | v heads
+///   both:            "proj" [out_dim, H·Dh]; with QK-norm "q_norm", "k_norm"
+///                    (a LayerNorm or RMSNorm over the head dim Dh, shared by the heads)
+/// @endverbatim
+/// Query head h reads KV head h / (H / Hkv) (the kernel's repeat_interleave
+/// convention).
 #include <memory>
 #include <optional>
 
@@ -26,13 +29,13 @@
 
 namespace strata::nn {
 
-// One attention layer's keys and values, [B, Hkv, M, Dh] each.
+/// One attention layer's keys and values, [B, Hkv, M, Dh] each.
 template <class T>
 struct AttentionKV {
   Tensor<T> keys, values;
 };
 
-// forward_kv's result: the attention output and this call's own keys/values.
+/// forward_kv's result: the attention output and this call's own keys/values.
 template <class T>
 struct AttendedKV {
   Tensor<T> out;
@@ -75,13 +78,13 @@ class MultiHeadAttention : public Module<T> {
     proj = this->register_module("proj", std::make_shared<Linear<T>>(qd, c.out_dim, gen, c.proj_bias));
   }
 
-  // Self-attention. x: [B, N, dim] -> [B, N, out_dim].
-  // With a cache, this call's keys/values are appended to layer `layer` and
-  // the queries attend to everything cached so far; causal masking is then
-  // aligned bottom-right, so a decode step of N new tokens sees the whole
-  // prefix plus its own earlier tokens. Masks and key lengths in `opt` refer
-  // to the full cached length. The cache stores values, not graphs (it is
-  // for inference): no gradient reaches the projections through cached keys.
+  /// Self-attention. x: [B, N, dim] -> [B, N, out_dim].
+  /// With a cache, this call's keys/values are appended to layer `layer` and
+  /// the queries attend to everything cached so far; causal masking is then
+  /// aligned bottom-right, so a decode step of N new tokens sees the whole
+  /// prefix plus its own earlier tokens. Masks and key lengths in `opt` refer
+  /// to the full cached length. The cache stores values, not graphs (it is
+  /// for inference): no gradient reaches the projections through cached keys.
   Tensor<T> forward(const Tensor<T>& x, const AttentionOptions<T>& opt = {}, KVCache<T>* cache = nullptr,
                     int64_t layer = 0) const {
     check_input(x, cfg_.dim, "input");
@@ -98,10 +101,10 @@ class MultiHeadAttention : public Module<T> {
                   opt, cache, layer);
   }
 
-  // Cross-attention (a module built with cross = true). x: [B, N, dim],
-  // context: [B, M, kv_dim] -> [B, N, out_dim]. With a cache that already
-  // holds layer `layer`, its keys/values are reused and `context` is not read
-  // (it may be undefined); otherwise the context's keys/values are stored.
+  /// Cross-attention (a module built with cross = true). x: [B, N, dim],
+  /// context: [B, M, kv_dim] -> [B, N, out_dim]. With a cache that already
+  /// holds layer `layer`, its keys/values are reused and `context` is not read
+  /// (it may be undefined); otherwise the context's keys/values are stored.
   Tensor<T> forward(const Tensor<T>& x, const Tensor<T>& context, const AttentionOptions<T>& opt = {},
                     KVCache<T>* cache = nullptr, int64_t layer = 0) const {
     check<ValueError>(cfg_.cross, "MultiHeadAttention: this module was built for self-attention (fused qkv); build "
@@ -124,15 +127,15 @@ class MultiHeadAttention : public Module<T> {
     return forward(x, opt, cache, layer);
   }
 
-  // Self-attention that hands back its own keys and values exactly as the
-  // kernel reads them (after QK-norm) and, given a prefix, reads those keys
-  // and values before its own: the layer-wise joint attention of a mixture
-  // of transformers (pi0, Fast-WAM), where layer i of one stream attends to
-  // layer i of another. Unlike a KVCache the prefix stays in the graph, so
-  // gradient flows back into the stream that made it. Masks and key lengths
-  // in opt address the P + N keys.
-  // x: [B, N, dim], prefix: keys/values [B, Hkv, P, Dh]
-  //   -> {out [B, N, out_dim], own keys/values [B, Hkv, N, Dh]}
+  /// Self-attention that hands back its own keys and values exactly as the
+  /// kernel reads them (after QK-norm) and, given a prefix, reads those keys
+  /// and values before its own: the layer-wise joint attention of a mixture
+  /// of transformers (pi0, Fast-WAM), where layer i of one stream attends to
+  /// layer i of another. Unlike a KVCache the prefix stays in the graph, so
+  /// gradient flows back into the stream that made it. Masks and key lengths
+  /// in opt address the P + N keys.
+  /// x: [B, N, dim], prefix: keys/values [B, Hkv, P, Dh]
+  ///   -> {out [B, N, out_dim], own keys/values [B, Hkv, N, Dh]}
   AttendedKV<T> forward_kv(const Tensor<T>& x, const AttentionKV<T>* prefix = nullptr,
                            const AttentionOptions<T>& opt = {}) const {
     check<ValueError>(!cfg_.cross, "MultiHeadAttention::forward_kv: self-attention only (this module has cross = true)");
@@ -166,7 +169,7 @@ class MultiHeadAttention : public Module<T> {
 
   const AttentionConfig& config() const { return cfg_; }
 
-  // Every projection: xavier-uniform weights, zero biases (DiT's init).
+  /// Every projection: xavier-uniform weights, zero biases (DiT's init).
   void reset_xavier(Generator& gen) {
     for (auto* l : {qkv.get(), q.get(), kv.get(), proj.get()})
       if (l) l->reset_xavier(gen);

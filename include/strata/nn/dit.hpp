@@ -1,26 +1,29 @@
 #pragma once
-// nn::DiTBlock with adaLN-Zero (Peebles & Xie, "Scalable Diffusion Models with
-// Transformers", 2023). From the conditioning c, a zero-initialized Linear
-// after SiLU gives six vectors (shift, scale, gate for attention, then for
-// the MLP), and
-//   x = x + gate_msa · attn(norm1(x)·(1 + scale_msa) + shift_msa)
-//   x = x + gate_mlp · mlp (norm2(x)·(1 + scale_mlp) + shift_mlp)
-// with non-affine LayerNorms (eps 1e-6). Zero modulation makes every gate 0,
-// so the block starts as the identity.
-//
-// c may be per sample, [B, d_c], or per group of tokens, [B, G, d_c] with G
-// dividing N: group g conditions the N/G contiguous tokens g·N/G ... (G = N is
-// per-token conditioning, G = frames is per-frame conditioning of a video).
-//
-// forward_kv is the same block in a mixture of transformers (pi0, Fast-WAM):
-// it hands back the attention's own keys and values after QK-norm, and can
-// read another stream's keys and values of the same layer before its own
-// (MultiHeadAttention::forward_kv). head_dim is then free of dim, since two
-// streams of different widths share heads × head_dim.
-//
-// Names match the reference implementation: "norm1", "attn.qkv", "attn.proj",
-// "norm2", "mlp.fc1", "mlp.fc2", "adaLN_modulation.1" (index 1 because the
-// reference's nn.Sequential holds the SiLU at 0).
+/// @file
+/// nn::DiTBlock with adaLN-Zero (Peebles & Xie, "Scalable Diffusion Models with
+/// Transformers", 2023). From the conditioning c, a zero-initialized Linear
+/// after SiLU gives six vectors (shift, scale, gate for attention, then for
+/// the MLP), and
+/// @verbatim
+///   x = x + gate_msa · attn(norm1(x)·(1 + scale_msa) + shift_msa)
+///   x = x + gate_mlp · mlp (norm2(x)·(1 + scale_mlp) + shift_mlp)
+/// @endverbatim
+/// with non-affine LayerNorms (eps 1e-6). Zero modulation makes every gate 0,
+/// so the block starts as the identity.
+///
+/// c may be per sample, [B, d_c], or per group of tokens, [B, G, d_c] with G
+/// dividing N: group g conditions the N/G contiguous tokens g·N/G ... (G = N is
+/// per-token conditioning, G = frames is per-frame conditioning of a video).
+///
+/// forward_kv is the same block in a mixture of transformers (pi0, Fast-WAM):
+/// it hands back the attention's own keys and values after QK-norm, and can
+/// read another stream's keys and values of the same layer before its own
+/// (MultiHeadAttention::forward_kv). head_dim is then free of dim, since two
+/// streams of different widths share heads × head_dim.
+///
+/// Names match the reference implementation: "norm1", "attn.qkv", "attn.proj",
+/// "norm2", "mlp.fc1", "mlp.fc2", "adaLN_modulation.1" (index 1 because the
+/// reference's nn.Sequential holds the SiLU at 0).
 #include <memory>
 #include <optional>
 
@@ -73,7 +76,7 @@ class DiTBlock : public Module<T> {
     modulation->reset_zeros();
   }
 
-  // x: [B, N, dim], c: [B, cond_dim] or [B, G, cond_dim] (G divides N) -> [B, N, dim]
+  /// x: [B, N, dim], c: [B, cond_dim] or [B, G, cond_dim] (G divides N) -> [B, N, dim]
   Tensor<T> forward(const Tensor<T>& x, const Tensor<T>& c, const AttentionOptions<T>& opt = {}) const {
     return forward_kv(x, c, nullptr, opt).x;
   }
@@ -82,8 +85,8 @@ class DiTBlock : public Module<T> {
     Tensor<T> x;           // [B, N, dim]
     AttentionKV<T> own;    // this block's keys/values of x's tokens, [B, Hkv, N, Dh]
   };
-  // As forward, with prefix (optional) keys/values [B, Hkv, P, Dh] read
-  // before x's own (opt's masks address P + N keys) -> {x', x's keys/values}
+  /// As forward, with prefix (optional) keys/values [B, Hkv, P, Dh] read
+  /// before x's own (opt's masks address P + N keys) -> {x', x's keys/values}
   Joint forward_kv(const Tensor<T>& x, const Tensor<T>& c, const AttentionKV<T>* prefix = nullptr,
                    const AttentionOptions<T>& opt = {}) const {
     check<ShapeError>(x.ndim() == 3 && x.size(2) == dim_, "DiTBlock: expected x as [B, N, ", dim_, "], got ",

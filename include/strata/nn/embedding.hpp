@@ -1,8 +1,9 @@
 #pragma once
-// nn::Embedding: a table lookup, weight [num_embeddings, dim] ~ N(0, 1) as
-// PyTorch initializes it. The lookup is index_select, whose backward is an
-// index_add, so a row used several times gets the sum of its gradients
-// (deterministically, in index order).
+/// @file
+/// nn::Embedding: a table lookup, weight [num_embeddings, dim] ~ N(0, 1) as
+/// PyTorch initializes it. The lookup is index_select, whose backward is an
+/// index_add, so a row used several times gets the sum of its gradients
+/// (deterministically, in index order).
 #include "../ops/index.hpp"
 #include "init.hpp"
 #include "module.hpp"
@@ -19,7 +20,7 @@ class Embedding : public Module<T> {
                       num_embeddings, ", dim=", dim);
     weight = this->register_parameter("weight", randn<T>({num_embeddings, dim}, gen));
   }
-  // index: [...] (values in [0, num_embeddings)) -> [..., dim]
+  /// index: [...] (values in [0, num_embeddings)) -> [..., dim]
   Tensor<T> forward(const Tensor<int64_t>& index) const {
     std::vector<int64_t> out_shape = index.shape().vec();
     out_shape.push_back(dim_);

@@ -1,6 +1,7 @@
 #pragma once
-// Parameter initializers. All draw from a strata::Generator, so a module
-// built from the same seed is the same module.
+/// @file
+/// Parameter initializers. All draw from a strata::Generator, so a module
+/// built from the same seed is the same module.
 #include <cmath>
 #include <numbers>
 
@@ -9,7 +10,7 @@
 
 namespace strata::nn::init {
 
-// fan_in, fan_out of a weight [out, in, *receptive field].
+/// fan_in, fan_out of a weight [out, in, *receptive field].
 inline std::pair<double, double> fans(const Shape& s) {
   check<ShapeError>(s.ndim() >= 2, "init: fan in/out needs a weight of at least 2 dimensions, got ", s);
   double receptive = 1;
@@ -23,7 +24,7 @@ Tensor<T> uniform(const Shape& s, double lo, double hi, Generator& gen) {
   return rand<T>(s, gen) * static_cast<T>(hi - lo) + static_cast<T>(lo);
 }
 
-// Glorot & Bengio (2010): U(-a, a), a = gain * sqrt(6 / (fan_in + fan_out)).
+/// Glorot & Bengio (2010): U(-a, a), a = gain * sqrt(6 / (fan_in + fan_out)).
 template <class T>
 Tensor<T> xavier_uniform(const Shape& s, Generator& gen, double gain = 1.0) {
   auto [in, out] = fans(s);
@@ -31,15 +32,15 @@ Tensor<T> xavier_uniform(const Shape& s, Generator& gen, double gain = 1.0) {
   return uniform<T>(s, -a, a, gen);
 }
 
-// PyTorch's default for Linear weights and biases: U(-1/sqrt(fan_in), 1/sqrt(fan_in)).
+/// PyTorch's default for Linear weights and biases: U(-1/sqrt(fan_in), 1/sqrt(fan_in)).
 template <class T>
 Tensor<T> lecun_uniform(const Shape& s, double fan_in, Generator& gen) {
   double a = fan_in > 0 ? 1.0 / std::sqrt(fan_in) : 0.0;
   return uniform<T>(s, -a, a, gen);
 }
 
-// Normal(mean, std) truncated to [lo, hi] (absolute bounds, as PyTorch's
-// trunc_normal_), by inverse-CDF sampling so no draw is rejected.
+/// Normal(mean, std) truncated to [lo, hi] (absolute bounds, as PyTorch's
+/// trunc_normal_), by inverse-CDF sampling so no draw is rejected.
 template <class T>
 Tensor<T> trunc_normal(const Shape& s, Generator& gen, double mean = 0.0, double std = 1.0, double lo = -2.0,
                        double hi = 2.0) {
@@ -67,7 +68,7 @@ Tensor<T> trunc_normal(const Shape& s, Generator& gen, double mean = 0.0, double
 // re-initializing a registered parameter through its handle: the module's
 // registry shares the storage, so the new values are what it holds.
 
-// Overwrites p's values with v (same shape), outside autograd.
+/// Overwrites p's values with v (same shape), outside autograd.
 template <class T>
 void assign_(Tensor<T> p, const Tensor<T>& v) {
   check<ShapeError>(p.shape() == v.shape(), "init: cannot assign values of shape ", v.shape(),

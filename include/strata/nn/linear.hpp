@@ -1,5 +1,6 @@
 #pragma once
-// nn::Linear: y = x·Wᵀ + b, W [out, in], initialized as PyTorch does.
+/// @file
+/// nn::Linear: y = x·Wᵀ + b, W [out, in], initialized as PyTorch does.
 #include "../ops/linalg.hpp"
 #include "init.hpp"
 #include "module.hpp"
@@ -16,17 +17,17 @@ class Linear : public Module<T> {
     weight = this->register_parameter("weight", init::lecun_uniform<T>({out, in}, static_cast<double>(in), gen));
     if (with_bias) bias = this->register_parameter("bias", init::lecun_uniform<T>({out}, static_cast<double>(in), gen));
   }
-  // x: [..., in] -> [..., out]
+  /// x: [..., in] -> [..., out]
   Tensor<T> forward(const Tensor<T>& x) const { return linear(x, weight, bias); }
   Tensor<T> operator()(const Tensor<T>& x) const { return forward(x); }
   int64_t in_features() const { return in_; }
-  // Re-initializes in place: xavier-uniform weight, zero bias (as DiT and
-  // PyTorch's MultiheadAttention projections start).
+  /// Re-initializes in place: xavier-uniform weight, zero bias (as DiT and
+  /// PyTorch's MultiheadAttention projections start).
   void reset_xavier(Generator& gen, double gain = 1.0) {
     init::xavier_uniform_(weight, gen, gain);
     if (bias.defined()) init::zeros_(bias);
   }
-  // Both to zero (adaLN-Zero's modulation, zero-initialized output heads).
+  /// Both to zero (adaLN-Zero's modulation, zero-initialized output heads).
   void reset_zeros() {
     init::zeros_(weight);
     if (bias.defined()) init::zeros_(bias);

@@ -1,8 +1,11 @@
 #pragma once
-// nn::MLP, the transformer feed-forward block, in timm's naming:
-//   gelu / gelu_tanh: fc2(gelu(fc1(x)))                  "fc1", "fc2"
-//   swiglu:           fc2(silu(fc1_g(x)) * fc1_x(x))     "fc1_g", "fc1_x", "fc2"
-// (SwiGLU: Shazeer, "GLU Variants Improve Transformer", 2020.)
+/// @file
+/// nn::MLP, the transformer feed-forward block, in timm's naming:
+/// @verbatim
+///   gelu / gelu_tanh: fc2(gelu(fc1(x)))                  "fc1", "fc2"
+///   swiglu:           fc2(silu(fc1_g(x)) * fc1_x(x))     "fc1_g", "fc1_x", "fc2"
+/// @endverbatim
+/// (SwiGLU: Shazeer, "GLU Variants Improve Transformer", 2020.)
 #include <memory>
 
 #include "../ops/activation.hpp"
@@ -17,7 +20,7 @@ class MLP : public Module<T> {
  public:
   std::shared_ptr<Linear<T>> fc1, fc1_g, fc1_x, fc2;  // fc1 for GELU; fc1_g, fc1_x for SwiGLU
 
-  // out_features 0 means in_features.
+  /// out_features 0 means in_features.
   MLP(int64_t in_features, int64_t hidden_features, Generator& gen, MLPActivation act = MLPActivation::gelu,
       int64_t out_features = 0, bool bias = true)
       : act_(act) {
@@ -33,7 +36,7 @@ class MLP : public Module<T> {
     }
     fc2 = this->register_module("fc2", std::make_shared<Linear<T>>(hidden_features, out, gen, bias));
   }
-  // x: [..., in] -> [..., out]
+  /// x: [..., in] -> [..., out]
   Tensor<T> forward(const Tensor<T>& x) const {
     switch (act_) {
       case MLPActivation::swiglu: return fc2->forward(mul(silu(fc1_g->forward(x)), fc1_x->forward(x)));
@@ -44,7 +47,7 @@ class MLP : public Module<T> {
   Tensor<T> operator()(const Tensor<T>& x) const { return forward(x); }
   MLPActivation activation() const { return act_; }
 
-  // Every Linear of the block: xavier-uniform weights, zero biases (DiT's init).
+  /// Every Linear of the block: xavier-uniform weights, zero biases (DiT's init).
   void reset_xavier(Generator& gen) {
     for (auto* l : {fc1.get(), fc1_g.get(), fc1_x.get(), fc2.get()})
       if (l) l->reset_xavier(gen);

@@ -1,17 +1,20 @@
 #pragma once
-// nn::Module: a named registry of parameters, buffers and submodules, with
-// PyTorch's habits: dotted names ("blocks.0.attn.qkv.weight"), train()/eval(),
-// state_dict()/load_state_dict(), and freeze() — a frozen module's parameters
-// take no gradient, but gradient still flows through the module to its inputs.
-//
-//   struct Affine : strata::nn::Module<float> {
-//     Tensor<float> w, b;
-//     Affine(int64_t n) {
-//       w = register_parameter("weight", strata::ones<float>({n}));
-//       b = register_parameter("bias", strata::zeros<float>({n}));
-//     }
-//     Tensor<float> forward(const Tensor<float>& x) const { return x * w + b; }
-//   };
+/// @file
+/// nn::Module: a named registry of parameters, buffers and submodules, with
+/// PyTorch's habits: dotted names ("blocks.0.attn.qkv.weight"), train()/eval(),
+/// state_dict()/load_state_dict(), and freeze() — a frozen module's parameters
+/// take no gradient, but gradient still flows through the module to its inputs.
+///
+/// @code
+///   struct Affine : strata::nn::Module<float> {
+///     Tensor<float> w, b;
+///     Affine(int64_t n) {
+///       w = register_parameter("weight", strata::ones<float>({n}));
+///       b = register_parameter("bias", strata::zeros<float>({n}));
+///     }
+///     Tensor<float> forward(const Tensor<float>& x) const { return x * w + b; }
+///   };
+/// @endcode
 #include <map>
 #include <memory>
 #include <string>
@@ -26,7 +29,7 @@ namespace strata::nn {
 template <class T>
 using NamedTensors = std::vector<std::pair<std::string, Tensor<T>>>;
 
-// Ordered name -> tensor, as PyTorch's state_dict.
+/// Ordered name -> tensor, as PyTorch's state_dict.
 template <class T>
 using StateDict = NamedTensors<T>;
 
@@ -90,8 +93,8 @@ class Module {
   void eval() { train(false); }
   bool is_training() const { return training_; }
 
-  // Frozen: parameters stop requiring grad (so take none); activations that
-  // require grad still carry gradient through the module's ops.
+  /// Frozen: parameters stop requiring grad (so take none); activations that
+  /// require grad still carry gradient through the module's ops.
   void freeze(bool on = true) {
     frozen_ = on;
     for (auto& [n, p] : params_) {
@@ -113,8 +116,8 @@ class Module {
     for (auto& nb : named_buffers()) out.push_back(nb);
     return out;
   }
-  // Copies values into the existing tensors (handles held by members stay
-  // valid). strict: every key must match both ways.
+  /// Copies values into the existing tensors (handles held by members stay
+  /// valid). strict: every key must match both ways.
   void load_state_dict(const StateDict<T>& sd, bool strict = true) {
     std::map<std::string, const Tensor<T>*> given;
     for (const auto& [k, v] : sd) given[k] = &v;
@@ -165,7 +168,7 @@ class Module {
   bool frozen_ = false;
 };
 
-// A list of submodules named "0", "1", ... (PyTorch's ModuleList).
+/// A list of submodules named "0", "1", ... (PyTorch's ModuleList).
 template <class M, class T = float>
 class ModuleList : public Module<T> {
  public:

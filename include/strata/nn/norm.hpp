@@ -1,7 +1,8 @@
 #pragma once
-// Normalization layers over the trailing `dim` features: LayerNorm (with or
-// without its affine weight/bias, PyTorch's elementwise_affine) and RMSNorm.
-// Parameter names follow PyTorch: "weight", "bias".
+/// @file
+/// Normalization layers over the trailing `dim` features: LayerNorm (with or
+/// without its affine weight/bias, PyTorch's elementwise_affine) and RMSNorm.
+/// Parameter names follow PyTorch: "weight", "bias".
 #include "../ops/norm.hpp"
 #include "module.hpp"
 
@@ -20,7 +21,7 @@ class LayerNorm : public Module<T> {
       if (with_bias) bias = this->register_parameter("bias", zeros<T>({dim}));
     }
   }
-  // x: [..., dim] -> [..., dim]
+  /// x: [..., dim] -> [..., dim]
   Tensor<T> forward(const Tensor<T>& x) const { return layer_norm(x, Shape{dim_}, weight, bias, eps_); }
   Tensor<T> operator()(const Tensor<T>& x) const { return forward(x); }
   int64_t dim() const { return dim_; }
@@ -40,7 +41,7 @@ class RMSNorm : public Module<T> {
     check<ValueError>(dim > 0, "RMSNorm: dim must be positive, got ", dim);
     if (affine) weight = this->register_parameter("weight", ones<T>({dim}));
   }
-  // x: [..., dim] -> [..., dim]
+  /// x: [..., dim] -> [..., dim]
   Tensor<T> forward(const Tensor<T>& x) const { return rms_norm(x, Shape{dim_}, weight, eps_); }
   Tensor<T> operator()(const Tensor<T>& x) const { return forward(x); }
   int64_t dim() const { return dim_; }
@@ -53,8 +54,8 @@ class RMSNorm : public Module<T> {
 
 enum class NormKind { layer_norm, rms_norm };
 
-// A LayerNorm or an RMSNorm chosen at run time (transformer configs,
-// QK-norm), with the same parameter names as the layer it stands for.
+/// A LayerNorm or an RMSNorm chosen at run time (transformer configs,
+/// QK-norm), with the same parameter names as the layer it stands for.
 template <class T = float>
 class Norm : public Module<T> {
  public:
@@ -67,7 +68,7 @@ class Norm : public Module<T> {
       if (kind == NormKind::layer_norm) bias = this->register_parameter("bias", zeros<T>({dim}));
     }
   }
-  // x: [..., dim] -> [..., dim]
+  /// x: [..., dim] -> [..., dim]
   Tensor<T> forward(const Tensor<T>& x) const {
     return kind_ == NormKind::rms_norm ? rms_norm(x, Shape{dim_}, weight, eps_)
                                        : layer_norm(x, Shape{dim_}, weight, bias, eps_);

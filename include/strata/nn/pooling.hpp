@@ -1,12 +1,15 @@
 #pragma once
-// nn::AttentionPooling: Q learned queries cross-attend to a set of tokens and
-// return Q summary vectors. Each query is its own parameter row, so slot i is
-// position-aware by construction (it always asks the same question), as in
-// Perceiver / Set Transformer pooling (PMA).
-//   out = attn(query, norm(tokens))
-// Names: "query" [Q, dim] (truncated normal, std 0.02), "norm" (LayerNorm
-// over the token width, unless norm_tokens is false), "attn" (a cross
-// MultiHeadAttention: "attn.q", "attn.kv", "attn.proj").
+/// @file
+/// nn::AttentionPooling: Q learned queries cross-attend to a set of tokens and
+/// return Q summary vectors. Each query is its own parameter row, so slot i is
+/// position-aware by construction (it always asks the same question), as in
+/// Perceiver / Set Transformer pooling (PMA).
+/// @verbatim
+///   out = attn(query, norm(tokens))
+/// @endverbatim
+/// Names: "query" [Q, dim] (truncated normal, std 0.02), "norm" (LayerNorm
+/// over the token width, unless norm_tokens is false), "attn" (a cross
+/// MultiHeadAttention: "attn.q", "attn.kv", "attn.proj").
 #include <memory>
 
 #include "attention.hpp"
@@ -42,7 +45,7 @@ class AttentionPooling : public Module<T> {
     ac.kv_dim = kv_dim;
     attn = this->register_module("attn", std::make_shared<MultiHeadAttention<T>>(ac, gen));
   }
-  // tokens: [B, M, kv_dim] -> [B, Q, dim]; opt masks keys (e.g. key_lengths for padded sets).
+  /// tokens: [B, M, kv_dim] -> [B, Q, dim]; opt masks keys (e.g. key_lengths for padded sets).
   Tensor<T> forward(const Tensor<T>& tokens, const AttentionOptions<T>& opt = {}) const {
     check<ShapeError>(tokens.ndim() == 3, "AttentionPooling: expected tokens as [B, M, kv_dim], got ", tokens.shape());
     Tensor<T> q = query.unsqueeze(0).expand({tokens.size(0), query.size(0), query.size(1)});

@@ -1,15 +1,16 @@
 #pragma once
-// Fixed sinusoidal embeddings and the diffusion timestep embedding.
-//
-// Positional tables follow MAE / DiT (first half sin, second half cos, with
-// frequencies 1 / 10000^(2i / dim)); the 2-D table encodes the column in its
-// first dim/2 channels and the row in the last dim/2, for tokens in
-// row-major (row outer) order. They are plain tensors: register them as
-// buffers, or add them to activations directly.
-//
-// The timestep features follow DiT's TimestepEmbedder (also Fast-WAM's):
-// first half cos, second half sin, frequencies exp(-ln(max_period)·i / half),
-// a zero column when dim is odd.
+/// @file
+/// Fixed sinusoidal embeddings and the diffusion timestep embedding.
+///
+/// Positional tables follow MAE / DiT (first half sin, second half cos, with
+/// frequencies 1 / 10000^(2i / dim)); the 2-D table encodes the column in its
+/// first dim/2 channels and the row in the last dim/2, for tokens in
+/// row-major (row outer) order. They are plain tensors: register them as
+/// buffers, or add them to activations directly.
+///
+/// The timestep features follow DiT's TimestepEmbedder (also Fast-WAM's):
+/// first half cos, second half sin, frequencies exp(-ln(max_period)·i / half),
+/// a zero column when dim is odd.
 #include <cmath>
 #include <memory>
 #include <vector>
@@ -20,7 +21,7 @@
 
 namespace strata::nn {
 
-// positions: N values -> [N, dim] (dim even)
+/// positions: N values -> [N, dim] (dim even)
 template <class T = float>
 Tensor<T> sincos_1d(int64_t dim, const std::vector<double>& positions) {
   check<ValueError>(dim > 0 && dim % 2 == 0, "sincos_1d: dim must be positive and even, got ", dim);
@@ -36,7 +37,7 @@ Tensor<T> sincos_1d(int64_t dim, const std::vector<double>& positions) {
   return from_vector<T>(v, {n, dim});
 }
 
-// positions 0 .. n-1 -> [n, dim]
+/// positions 0 .. n-1 -> [n, dim]
 template <class T = float>
 Tensor<T> sincos_1d(int64_t dim, int64_t n) {
   check<ValueError>(n >= 0, "sincos_1d: length must be non-negative, got ", n);
@@ -45,8 +46,8 @@ Tensor<T> sincos_1d(int64_t dim, int64_t n) {
   return sincos_1d<T>(dim, pos);
 }
 
-// a grid of h rows and w columns -> [h·w, dim] (dim divisible by 4); token r·w + c
-// is [sincos_1d(dim/2, c) | sincos_1d(dim/2, r)].
+/// a grid of h rows and w columns -> [h·w, dim] (dim divisible by 4); token r·w + c
+/// is [sincos_1d(dim/2, c) | sincos_1d(dim/2, r)].
 template <class T = float>
 Tensor<T> sincos_2d(int64_t dim, int64_t h, int64_t w) {
   check<ValueError>(dim > 0 && dim % 4 == 0, "sincos_2d: dim must be a positive multiple of 4, got ", dim);
@@ -67,8 +68,8 @@ Tensor<T> sincos_2d(int64_t dim, int64_t h, int64_t w) {
   return from_vector<T>(v, {h * w, dim});
 }
 
-// t: [B] (any real timesteps) -> [B, dim]; [cos(t·f_i) | sin(t·f_i)].
-// A fixed feature map: no gradient flows back to t.
+/// t: [B] (any real timesteps) -> [B, dim]; [cos(t·f_i) | sin(t·f_i)].
+/// A fixed feature map: no gradient flows back to t.
 template <class T = float>
 Tensor<T> timestep_frequencies(const Tensor<T>& t, int64_t dim, double max_period = 10000.0) {
   check<ShapeError>(t.ndim() == 1, "timestep_frequencies: expected t as [B], got ", t.shape());
@@ -87,9 +88,9 @@ Tensor<T> timestep_frequencies(const Tensor<T>& t, int64_t dim, double max_perio
   return from_vector<T>(v, {b, dim});
 }
 
-// nn::TimestepEmbedding: timestep_frequencies(t, freq_dim) -> Linear -> SiLU -> Linear.
-// Names as DiT's TimestepEmbedder: "mlp.0", "mlp.2" (an nn.Sequential with
-// the SiLU at index 1); weights ~ N(0, 0.02²), biases zero, as DiT initializes them.
+/// nn::TimestepEmbedding: timestep_frequencies(t, freq_dim) -> Linear -> SiLU -> Linear.
+/// Names as DiT's TimestepEmbedder: "mlp.0", "mlp.2" (an nn.Sequential with
+/// the SiLU at index 1); weights ~ N(0, 0.02²), biases zero, as DiT initializes them.
 template <class T = float>
 class TimestepEmbedding : public Module<T> {
  public:
@@ -107,7 +108,7 @@ class TimestepEmbedding : public Module<T> {
       init::zeros_(l->bias);
     }
   }
-  // t: [B] -> [B, dim]
+  /// t: [B] -> [B, dim]
   Tensor<T> forward(const Tensor<T>& t) const {
     return fc2->forward(silu(fc1->forward(timestep_frequencies(t, freq_dim_, max_period_))));
   }

@@ -1,7 +1,10 @@
 #pragma once
-// nn::TransformerBlock, pre-norm (GPT-2 / ViT):
-//   x = x + attn(norm1(x));  x = x + mlp(norm2(x))
-// Names: "norm1", "attn" (see attention.hpp), "norm2", "mlp" (see mlp.hpp).
+/// @file
+/// nn::TransformerBlock, pre-norm (GPT-2 / ViT):
+/// @verbatim
+///   x = x + attn(norm1(x));  x = x + mlp(norm2(x))
+/// @endverbatim
+/// Names: "norm1", "attn" (see attention.hpp), "norm2", "mlp" (see mlp.hpp).
 #include <memory>
 #include <optional>
 
@@ -44,7 +47,7 @@ class TransformerBlock : public Module<T> {
     mlp = this->register_module("mlp", std::make_shared<MLP<T>>(cfg.dim, cfg.mlp_hidden > 0 ? cfg.mlp_hidden : 4 * cfg.dim,
                                                                 gen, cfg.mlp, cfg.dim, cfg.bias));
   }
-  // x: [B, N, dim] -> [B, N, dim]; opt, cache and layer go to the attention.
+  /// x: [B, N, dim] -> [B, N, dim]; opt, cache and layer go to the attention.
   Tensor<T> forward(const Tensor<T>& x, const AttentionOptions<T>& opt = {}, KVCache<T>* cache = nullptr,
                     int64_t layer = 0) const {
     Tensor<T> h = add(x, attn->forward(norm1->forward(x), opt, cache, layer));

@@ -1,8 +1,9 @@
 #pragma once
-// Activations. x: any -> same shape. Derivatives are written with
-// differentiable ops so activations support double backward; GELU (erf form)
-// is one fused pass each way, and falls back to its composite rule when the
-// backward itself is recorded (create_graph).
+/// @file
+/// Activations. x: any -> same shape. Derivatives are written with
+/// differentiable ops so activations support double backward; GELU (erf form)
+/// is one fused pass each way, and falls back to its composite rule when the
+/// backward itself is recorded (create_graph).
 #include <cmath>
 
 #include "elementwise.hpp"
@@ -81,7 +82,7 @@ Tensor<T> gelu_backward_kernel(const Tensor<T>& x_in, const Tensor<T>& dy_in) {
 }
 }  // namespace detail
 
-// gelu(x) = x·Φ(x) (erf form), or the tanh approximation of Hendrycks & Gimpel.
+/// gelu(x) = x·Φ(x) (erf form), or the tanh approximation of Hendrycks & Gimpel.
 template <class T>
 Tensor<T> gelu(const Tensor<T>& x, GeluApprox approx = GeluApprox::none) {
   constexpr T kSqrt2OverPi = T(0.79788456080286535588), kC = T(0.044715);
@@ -117,7 +118,7 @@ Tensor<T> silu(const Tensor<T>& x) {
                        });
 }
 
-// softplus(x) = log(1 + exp(beta·x)) / beta, linear above `threshold` as in PyTorch.
+/// softplus(x) = log(1 + exp(beta·x)) / beta, linear above `threshold` as in PyTorch.
 template <class T>
 Tensor<T> softplus(const Tensor<T>& x, Scalar<T> beta = T(1), Scalar<T> threshold = T(20)) {
   check<ValueError>(beta > T(0), "softplus: beta must be positive, got ", beta);

@@ -1,8 +1,9 @@
 #pragma once
-// Inverted dropout: in training, each element is zeroed with probability p
-// and the survivors are scaled by 1/(1-p), so evaluation needs no rescaling.
-// Element i of the mask is a pure function of the generator's seed and
-// counter, so the mask is the same for any thread count.
+/// @file
+/// Inverted dropout: in training, each element is zeroed with probability p
+/// and the survivors are scaled by 1/(1-p), so evaluation needs no rescaling.
+/// Element i of the mask is a pure function of the generator's seed and
+/// counter, so the mask is the same for any thread count.
 #include <cstdint>
 
 #include "../autograd/node.hpp"
@@ -13,7 +14,7 @@
 
 namespace strata {
 
-// x: any -> same shape. Identity when !training or p == 0.
+/// x: any -> same shape. Identity when !training or p == 0.
 template <class T>
 Tensor<T> dropout(const Tensor<T>& x, double p, bool training, Generator& gen = default_generator()) {
   profiler::Scope scope("dropout");

@@ -1,7 +1,8 @@
 #pragma once
-// Elementwise arithmetic and math with NumPy broadcasting. Each op: a shape
-// comment, the forward kernel, and the backward rule beside it. Backward rules
-// use differentiable ops, so they can be differentiated again (double backward).
+/// @file
+/// Elementwise arithmetic and math with NumPy broadcasting. Each op: a shape
+/// comment, the forward kernel, and the backward rule beside it. Backward rules
+/// use differentiable ops, so they can be differentiated again (double backward).
 #include <cmath>
 #include <type_traits>
 
@@ -86,7 +87,7 @@ Tensor<T> div(const Tensor<T>& a, const Tensor<T>& b) {
                              });
 }
 
-// a, b: broadcastable; ties send half the gradient to each side.
+/// a, b: broadcastable; ties send half the gradient to each side.
 template <class T>
 Tensor<T> maximum(const Tensor<T>& a, const Tensor<T>& b) {
   profiler::Scope scope("maximum");
@@ -107,7 +108,7 @@ Tensor<T> minimum(const Tensor<T>& a, const Tensor<T>& b) {
   return neg(maximum(neg(a), neg(b)));
 }
 
-// x: any, y: broadcastable -> broadcast(x, y)
+/// x: any, y: broadcastable -> broadcast(x, y)
 template <class T>
 Tensor<T> pow(const Tensor<T>& x, const Tensor<T>& y) {
   profiler::Scope scope("pow");
@@ -165,7 +166,7 @@ Tensor<T> rsqrt(const Tensor<T>& x) {
   });
 }
 
-// sign(x) in {-1, 0, 1}; no gradient (it is piecewise constant).
+/// sign(x) in {-1, 0, 1}; no gradient (it is piecewise constant).
 template <class T>
 Tensor<T> sign(const Tensor<T>& x) {
   return detail::map<T>(x, [](T v) { return T((v > T(0)) - (v < T(0))); });
@@ -201,7 +202,7 @@ Tensor<T> erf(const Tensor<T>& x) {
   });
 }
 
-// x: any, p: scalar exponent
+/// x: any, p: scalar exponent
 template <class T>
 Tensor<T> pow(const Tensor<T>& x, Scalar<T> p) {
   return detail::unary("pow", x, [p](T v) { return static_cast<T>(std::pow(v, p)); },
@@ -210,7 +211,7 @@ Tensor<T> pow(const Tensor<T>& x, Scalar<T> p) {
                        });
 }
 
-// Gradient passes where lo <= x <= hi.
+/// Gradient passes where lo <= x <= hi.
 template <class T>
 Tensor<T> clamp(const Tensor<T>& x, Scalar<T> lo, Scalar<T> hi) {
   check<ValueError>(!(lo > hi), "clamp: lower bound ", lo, " is above upper bound ", hi);
@@ -248,7 +249,7 @@ inline Tensor<bool> logical_not(const Tensor<bool>& a) {
   return detail::map<bool>(a, [](bool x) { return !x; });
 }
 
-// cond, a, b: broadcastable -> broadcast(cond, a, b); a where cond else b.
+/// cond, a, b: broadcastable -> broadcast(cond, a, b); a where cond else b.
 template <class T>
 Tensor<T> where(const Tensor<bool>& cond, const Tensor<T>& a, const Tensor<T>& b) {
   profiler::Scope scope("where");
@@ -261,7 +262,7 @@ Tensor<T> where(const Tensor<bool>& cond, const Tensor<T>& a, const Tensor<T>& b
                              });
 }
 
-// x: any, mask: broadcastable to x -> x.shape; value where mask.
+/// x: any, mask: broadcastable to x -> x.shape; value where mask.
 template <class T>
 Tensor<T> masked_fill(const Tensor<T>& x, const Tensor<bool>& mask, Scalar<T> value) {
   check<ShapeError>(broadcast_shapes(x.shape(), mask.shape(), "masked_fill") == x.shape(),

@@ -1,13 +1,14 @@
 #pragma once
-// GEMM, the kernel under matmul, bmm, linear and their backward passes:
-// row-major C[m,n] = alpha·op(A)·op(B) + beta·C.
-//
-// fp32 on AVX2/AVX-512 builds runs Strata's own packed, register-blocked
-// micro-kernel (gemm_kernels.hpp) in the BLIS/GotoBLAS loop nest; double,
-// bfloat16, the portable build and matrix-vector shapes run Eigen. Either
-// way C is cut into blocks whose sizes depend on (m, n, k) only, spread over
-// the threads, and K is never split across threads, so results are bitwise
-// the same for any thread count.
+/// @file
+/// GEMM, the kernel under matmul, bmm, linear and their backward passes:
+/// row-major C[m,n] = alpha·op(A)·op(B) + beta·C.
+///
+/// fp32 on AVX2/AVX-512 builds runs Strata's own packed, register-blocked
+/// micro-kernel (gemm_kernels.hpp) in the BLIS/GotoBLAS loop nest; double,
+/// bfloat16, the portable build and matrix-vector shapes run Eigen. Either
+/// way C is cut into blocks whose sizes depend on (m, n, k) only, spread over
+/// the threads, and K is never split across threads, so results are bitwise
+/// the same for any thread count.
 #include <Eigen/Core>
 #include <algorithm>
 #include <atomic>

@@ -1,18 +1,19 @@
 #pragma once
-// The SIMD pieces of Strata's packed fp32 GEMM (the blocking and threading
-// around them is in gemm.hpp):
-//   - an ISA description (vector type, lanes, micro-tile MR×NR, cache blocks);
-//   - packing of op(A) into MR-row panels and of op(B) into NR-column panels,
-//     for both storage orders and any leading dimension, zero-padded, so the
-//     micro-kernel reads one layout;
-//   - the register-blocked micro-kernel C[R×NR] = alpha·Ap·Bp + beta·C.
-// Compiled for AVX-512 or AVX2+FMA, as core/isa.hpp selects; the portable
-// build has none of this and runs Eigen instead.
-//
-// Every element of C is computed by the same instruction sequence whatever
-// tile, block or thread it falls in: one FMA chain over each K block, in
-// order, then one rounding into C. Edge tiles run the same chain with fewer
-// rows or a masked write-back, never a different summation.
+/// @file
+/// The SIMD pieces of Strata's packed fp32 GEMM (the blocking and threading
+/// around them is in gemm.hpp):
+///   - an ISA description (vector type, lanes, micro-tile MR×NR, cache blocks);
+///   - packing of op(A) into MR-row panels and of op(B) into NR-column panels,
+///     for both storage orders and any leading dimension, zero-padded, so the
+///     micro-kernel reads one layout;
+///   - the register-blocked micro-kernel C[R×NR] = alpha·Ap·Bp + beta·C.
+/// Compiled for AVX-512 or AVX2+FMA, as core/isa.hpp selects; the portable
+/// build has none of this and runs Eigen instead.
+///
+/// Every element of C is computed by the same instruction sequence whatever
+/// tile, block or thread it falls in: one FMA chain over each K block, in
+/// order, then one rounding into C. Edge tiles run the same chain with fewer
+/// rows or a masked write-back, never a different summation.
 #include <cstdint>
 #include <utility>
 

@@ -1,9 +1,10 @@
 #pragma once
-// Indexing with integer tensors: index_select / index_add (whole slices along
-// an axis) and gather / scatter_add (one element per index), as in PyTorch.
-// Each pair is the other's backward, so double backward works. Scatters are
-// deterministic: the work is split over disjoint parts of the output and the
-// adds into one output element always run in index order.
+/// @file
+/// Indexing with integer tensors: index_select / index_add (whole slices along
+/// an axis) and gather / scatter_add (one element per index), as in PyTorch.
+/// Each pair is the other's backward, so double backward works. Scatters are
+/// deterministic: the work is split over disjoint parts of the output and the
+/// adds into one output element always run in index order.
 #include <algorithm>
 #include <array>
 #include <cstdint>
@@ -88,7 +89,7 @@ inline void check_gather_shapes(const Shape& x, const Shape& index, int axis, co
 template <class T>
 Tensor<T> index_add(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index, const Tensor<T>& src);
 
-// x: [..., n, ...], index: [k] (values in [0, n)) -> [..., k, ...]
+/// x: [..., n, ...], index: [k] (values in [0, n)) -> [..., k, ...]
 template <class T>
 Tensor<T> index_select(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index) {
   profiler::Scope scope("index_select");
@@ -121,8 +122,8 @@ Tensor<T> index_select(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& 
                              });
 }
 
-// x: [..., n, ...], index: [k] (values in [0, n)), src: [..., k, ...] -> x.shape;
-// out = x with src's slice j added to slice index[j] (repeats accumulate).
+/// x: [..., n, ...], index: [k] (values in [0, n)), src: [..., k, ...] -> x.shape;
+/// out = x with src's slice j added to slice index[j] (repeats accumulate).
 template <class T>
 Tensor<T> index_add(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index, const Tensor<T>& src) {
   profiler::Scope scope("index_add");
@@ -167,8 +168,8 @@ Tensor<T> index_add(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& ind
 template <class T>
 Tensor<T> scatter_add(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index, const Tensor<T>& src);
 
-// x: [s...], index: [t...] with t[d] <= s[d] off axis (values in [0, s[axis])) -> [t...];
-// out[i][j][k] = x[i][index[i][j][k]][k] for axis 1, as torch.gather.
+/// x: [s...], index: [t...] with t[d] <= s[d] off axis (values in [0, s[axis])) -> [t...];
+/// out[i][j][k] = x[i][index[i][j][k]][k] for axis 1, as torch.gather.
 template <class T>
 Tensor<T> gather(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index) {
   profiler::Scope scope("gather");
@@ -197,8 +198,8 @@ Tensor<T> gather(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index)
                              });
 }
 
-// x: [s...], index: [t...] (t[d] <= s[d] off axis, t[d] <= src[d] everywhere), src: [u...] -> [s...];
-// out = x, then out[i][index[i][j][k]][k] += src[i][j][k] for axis 1, as torch.scatter_add.
+/// x: [s...], index: [t...] (t[d] <= s[d] off axis, t[d] <= src[d] everywhere), src: [u...] -> [s...];
+/// out = x, then out[i][index[i][j][k]][k] += src[i][j][k] for axis 1, as torch.scatter_add.
 template <class T>
 Tensor<T> scatter_add(const Tensor<T>& x, int64_t axis, const Tensor<int64_t>& index, const Tensor<T>& src) {
   profiler::Scope scope("scatter_add");

@@ -1,8 +1,9 @@
 #pragma once
-// In-place ops for optimizers and buffers. They are not recorded by autograd:
-// with grad mode on they refuse a tensor that requires grad, and every write
-// bumps the storage version so a saved tensor changed behind autograd's back
-// is caught at backward.
+/// @file
+/// In-place ops for optimizers and buffers. They are not recorded by autograd:
+/// with grad mode on they refuse a tensor that requires grad, and every write
+/// bumps the storage version so a saved tensor changed behind autograd's back
+/// is caught at backward.
 #include "../autograd/grad_mode.hpp"
 #include "../core/kernels.hpp"
 #include "../core/tensor.hpp"

@@ -1,8 +1,9 @@
 #pragma once
-// Joining and splitting along an axis: cat, stack, split, chunk. cat copies
-// into a fresh tensor and its backward hands each input its narrow window of
-// the gradient; split and chunk return narrow views, which are differentiable
-// on their own.
+/// @file
+/// Joining and splitting along an axis: cat, stack, split, chunk. cat copies
+/// into a fresh tensor and its backward hands each input its narrow window of
+/// the gradient; split and chunk return narrow views, which are differentiable
+/// on their own.
 #include <algorithm>
 #include <cstdint>
 #include <string>
@@ -29,7 +30,7 @@ inline std::string join_shapes_string(const std::vector<Shape>& shapes) {
 inline constexpr std::size_t kMaxCatInputs = 32;
 }  // namespace detail
 
-// xs: k tensors equal in shape except along axis, [..., n_i, ...] -> [..., sum n_i, ...]
+/// xs: k tensors equal in shape except along axis, [..., n_i, ...] -> [..., sum n_i, ...]
 template <class T>
 Tensor<T> cat(const std::vector<Tensor<T>>& xs, int64_t axis = 0) {
   profiler::Scope scope("cat");
@@ -85,7 +86,7 @@ Tensor<T> cat(const std::vector<Tensor<T>>& xs, int64_t axis = 0) {
                                     });
 }
 
-// xs: k tensors of one shape [s...] -> [s[:axis], k, s[axis:]]
+/// xs: k tensors of one shape [s...] -> [s[:axis], k, s[axis:]]
 template <class T>
 Tensor<T> stack(const std::vector<Tensor<T>>& xs, int64_t axis = 0) {
   profiler::Scope scope("stack");
@@ -103,7 +104,7 @@ Tensor<T> stack(const std::vector<Tensor<T>>& xs, int64_t axis = 0) {
   return cat(us, d);
 }
 
-// x: [..., n, ...] -> views of split_size along axis (the last one shorter), as torch.split
+/// x: [..., n, ...] -> views of split_size along axis (the last one shorter), as torch.split
 template <class T>
 std::vector<Tensor<T>> split(const Tensor<T>& x, int64_t split_size, int64_t axis = 0) {
   check<ShapeError>(x.ndim() > 0, "split: cannot split a 0-dimensional tensor");
@@ -117,7 +118,7 @@ std::vector<Tensor<T>> split(const Tensor<T>& x, int64_t split_size, int64_t axi
   return out;
 }
 
-// x: [..., n, ...], sizes summing to n -> views of those sizes along axis
+/// x: [..., n, ...], sizes summing to n -> views of those sizes along axis
 template <class T>
 std::vector<Tensor<T>> split(const Tensor<T>& x, const std::vector<int64_t>& sizes, int64_t axis = 0) {
   check<ShapeError>(x.ndim() > 0, "split: cannot split a 0-dimensional tensor");
@@ -138,7 +139,7 @@ std::vector<Tensor<T>> split(const Tensor<T>& x, const std::vector<int64_t>& siz
   return out;
 }
 
-// x: [..., n, ...] -> at most `chunks` views of ceil(n / chunks) along axis, as torch.chunk
+/// x: [..., n, ...] -> at most `chunks` views of ceil(n / chunks) along axis, as torch.chunk
 template <class T>
 std::vector<Tensor<T>> chunk(const Tensor<T>& x, int64_t chunks, int64_t axis = 0) {
   check<ValueError>(chunks > 0, "chunk: chunks must be positive, got ", chunks, " for shape ", x.shape());

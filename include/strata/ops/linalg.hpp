@@ -1,7 +1,8 @@
 #pragma once
-// Matrix products: matmul with torch.matmul semantics, bmm and linear, on
-// the GEMM kernel of gemm.hpp. Backward rules are matmuls themselves, so
-// double backward works.
+/// @file
+/// Matrix products: matmul with torch.matmul semantics, bmm and linear, on
+/// the GEMM kernel of gemm.hpp. Backward rules are matmuls themselves, so
+/// double backward works.
 #include <algorithm>
 #include <array>
 #include <cstdint>
@@ -114,9 +115,9 @@ Tensor<T> matmul_nd(const Tensor<T>& a, const Tensor<T>& b) {
 
 }  // namespace detail
 
-// torch.matmul: 1-D·1-D -> [] (dot); [k]·[..., k, m] -> [..., m];
-// [..., n, k]·[k] -> [..., n]; a: [..., n, k], b: [..., k, m] -> [..., n, m]
-// with the batch dims broadcast.
+/// torch.matmul: 1-D·1-D -> [] (dot); [k]·[..., k, m] -> [..., m];
+/// [..., n, k]·[k] -> [..., n]; a: [..., n, k], b: [..., k, m] -> [..., n, m]
+/// with the batch dims broadcast.
 template <class T>
 Tensor<T> matmul(const Tensor<T>& a, const Tensor<T>& b) {
   check<ShapeError>(a.ndim() >= 1 && b.ndim() >= 1, "matmul: both arguments need at least 1 dimension, got a ",
@@ -141,7 +142,7 @@ Tensor<T> matmul(const Tensor<T>& a, const Tensor<T>& b) {
   return detail::matmul_nd(a, b);
 }
 
-// a: [B, n, k], b: [B, k, m] -> [B, n, m] (no broadcasting)
+/// a: [B, n, k], b: [B, k, m] -> [B, n, m] (no broadcasting)
 template <class T>
 Tensor<T> bmm(const Tensor<T>& a, const Tensor<T>& b) {
   check<ShapeError>(a.ndim() == 3 && b.ndim() == 3, "bmm: expected two 3-D tensors, got a ", a.shape(), " and b ",
@@ -190,9 +191,9 @@ Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shap
 
 }  // namespace detail
 
-// x: [..., in], w: [out, in], b: [out] or undefined -> [..., out] = x·wᵀ + b,
-// one node. Backward, from differentiable ops (double backward): with x and
-// g seen as [rows, in] and [rows, out], dx = g·w, dw = gᵀ·x, db = Σ_rows g.
+/// x: [..., in], w: [out, in], b: [out] or undefined -> [..., out] = x·wᵀ + b,
+/// one node. Backward, from differentiable ops (double backward): with x and
+/// g seen as [rows, in] and [rows, out], dx = g·w, dw = gᵀ·x, db = Σ_rows g.
 template <class T>
 Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Tensor<T>()) {
   profiler::Scope scope("linear");

@@ -1,7 +1,8 @@
 #pragma once
-// Losses with PyTorch's formulas and defaults (reduction = mean):
-// mse_loss, l1_loss, huber_loss, cross_entropy (label smoothing, ignore_index).
-// All are composed from differentiable ops, so they support double backward.
+/// @file
+/// Losses with PyTorch's formulas and defaults (reduction = mean):
+/// mse_loss, l1_loss, huber_loss, cross_entropy (label smoothing, ignore_index).
+/// All are composed from differentiable ops, so they support double backward.
 #include <cstdint>
 #include <vector>
 
@@ -26,7 +27,7 @@ Tensor<T> reduce_loss(const Tensor<T>& l, Reduction r) {
 }
 }  // namespace detail
 
-// a, b: broadcastable -> [] (or broadcast(a, b) with Reduction::none); (a - b)²
+/// a, b: broadcastable -> [] (or broadcast(a, b) with Reduction::none); (a - b)²
 template <class T>
 Tensor<T> mse_loss(const Tensor<T>& a, const Tensor<T>& b, Reduction r = Reduction::mean) {
   profiler::Scope scope("mse_loss");
@@ -34,14 +35,14 @@ Tensor<T> mse_loss(const Tensor<T>& a, const Tensor<T>& b, Reduction r = Reducti
   return detail::reduce_loss(mul(d, d), r);
 }
 
-// a, b: broadcastable -> []; |a - b|
+/// a, b: broadcastable -> []; |a - b|
 template <class T>
 Tensor<T> l1_loss(const Tensor<T>& a, const Tensor<T>& b, Reduction r = Reduction::mean) {
   profiler::Scope scope("l1_loss");
   return detail::reduce_loss(abs(sub(a, b)), r);
 }
 
-// a, b: broadcastable -> []; 0.5·d² where |d| < delta, else delta·(|d| - delta/2)
+/// a, b: broadcastable -> []; 0.5·d² where |d| < delta, else delta·(|d| - delta/2)
 template <class T>
 Tensor<T> huber_loss(const Tensor<T>& a, const Tensor<T>& b, Reduction r = Reduction::mean, double delta = 1.0) {
   profiler::Scope scope("huber_loss");
@@ -54,7 +55,7 @@ Tensor<T> huber_loss(const Tensor<T>& a, const Tensor<T>& b, Reduction r = Reduc
   return detail::reduce_loss(where(lt(ad, dl), quad, lin), r);
 }
 
-// The same with delta first, for huber_loss(a, b, 0.5).
+/// The same with delta first, for huber_loss(a, b, 0.5).
 template <class T>
 Tensor<T> huber_loss(const Tensor<T>& a, const Tensor<T>& b, double delta, Reduction r = Reduction::mean) {
   return huber_loss(a, b, r, delta);
@@ -66,10 +67,10 @@ struct CrossEntropyOptions {
   Reduction reduction = Reduction::mean;
 };
 
-// logits: [N, C] or [N, C, d...] (or [C]), target: [N] or [N, d...] (or [])
-// class indices -> [] (or target's shape with Reduction::none).
-// loss_i = (1-ε)·(-log_softmax(x)_i[t_i]) + ε·mean_c(-log_softmax(x)_i[c]);
-// positions whose target is ignore_index count neither in the sum nor the mean.
+/// logits: [N, C] or [N, C, d...] (or [C]), target: [N] or [N, d...] (or [])
+/// class indices -> [] (or target's shape with Reduction::none).
+/// loss_i = (1-ε)·(-log_softmax(x)_i[t_i]) + ε·mean_c(-log_softmax(x)_i[c]);
+/// positions whose target is ignore_index count neither in the sum nor the mean.
 template <class T>
 Tensor<T> cross_entropy(const Tensor<T>& logits, const Tensor<int64_t>& target, CrossEntropyOptions opt = {}) {
   profiler::Scope scope("cross_entropy");

@@ -1,14 +1,15 @@
 #pragma once
-// layer_norm and rms_norm over the trailing `normalized_shape` dims. As in
-// PyTorch, the variance is the biased one (divided by N, not N - 1).
-//
-// Each is one fused pass per row forward (saving the row's mean and 1/std)
-// and one backward pass over the rows that yields dx and, through per-chunk
-// partial sums combined in chunk order, dweight and dbias (chunks depend on
-// the shape only, so the result is bitwise the same for any thread count).
-// When the backward itself is recorded (create_graph), the gradients come
-// from the same formulas written with differentiable ops instead, so double
-// backward keeps working.
+/// @file
+/// layer_norm and rms_norm over the trailing `normalized_shape` dims. As in
+/// PyTorch, the variance is the biased one (divided by N, not N - 1).
+///
+/// Each is one fused pass per row forward (saving the row's mean and 1/std)
+/// and one backward pass over the rows that yields dx and, through per-chunk
+/// partial sums combined in chunk order, dweight and dbias (chunks depend on
+/// the shape only, so the result is bitwise the same for any thread count).
+/// When the backward itself is recorded (create_graph), the gradients come
+/// from the same formulas written with differentiable ops instead, so double
+/// backward keeps working.
 #include <algorithm>
 #include <cmath>
 #include <type_traits>
@@ -200,7 +201,7 @@ Tensor<T> fused_norm(const char* name, const Tensor<T>& x_in, const Shape& norma
 }
 }  // namespace detail
 
-// x: [..., *normalized_shape], weight, bias: normalized_shape or undefined -> x.shape
+/// x: [..., *normalized_shape], weight, bias: normalized_shape or undefined -> x.shape
 template <class T>
 Tensor<T> layer_norm(const Tensor<T>& x, const Shape& normalized_shape, const Tensor<T>& weight = Tensor<T>(),
                      const Tensor<T>& bias = Tensor<T>(), double eps = 1e-5) {
@@ -221,8 +222,8 @@ Tensor<T> layer_norm(const Tensor<T>& x, const Shape& normalized_shape, const Te
   }
 }
 
-// x: [..., *normalized_shape], weight: normalized_shape or undefined -> x.shape
-// x / sqrt(mean(x², trailing dims) + eps) · weight
+/// x: [..., *normalized_shape], weight: normalized_shape or undefined -> x.shape
+/// x / sqrt(mean(x², trailing dims) + eps) · weight
 template <class T>
 Tensor<T> rms_norm(const Tensor<T>& x, const Shape& normalized_shape, const Tensor<T>& weight = Tensor<T>(),
                    double eps = 1e-6) {

@@ -1,8 +1,9 @@
 #pragma once
-// Reductions over any set of axes: mean, var, max, min, logsumexp, and (no
-// gradient) argmax and median, on the kernels of ops/sum.hpp (with sum and
-// sum_to). The summation order is fixed by the shape alone, so results are
-// bitwise the same for any thread count.
+/// @file
+/// Reductions over any set of axes: mean, var, max, min, logsumexp, and (no
+/// gradient) argmax and median, on the kernels of ops/sum.hpp (with sum and
+/// sum_to). The summation order is fixed by the shape alone, so results are
+/// bitwise the same for any thread count.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -27,7 +28,7 @@ Tensor<T> mean(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false
   return mul(sum(x, axes, keepdim), detail::scalar_tensor(static_cast<T>(1.0 / static_cast<double>(n))));
 }
 
-// Variance with Bessel's correction by default (correction = 1), as in PyTorch.
+/// Variance with Bessel's correction by default (correction = 1), as in PyTorch.
 template <class T>
 Tensor<T> var(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false, int64_t correction = 1) {
   profiler::Scope scope("var");
@@ -69,9 +70,9 @@ Tensor<T> min(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false)
   return detail::extreme<T, false>(x, axes, keepdim, "min");
 }
 
-// log(sum(exp(x))) over axes, stable: the max is subtracted first. The max is
-// a constant of the identity lse(x) = m + log(sum(exp(x - m))), so it is
-// detached and the gradient stays exact.
+/// log(sum(exp(x))) over axes, stable: the max is subtracted first. The max is
+/// a constant of the identity lse(x) = m + log(sum(exp(x - m))), so it is
+/// detached and the gradient stays exact.
 template <class T>
 Tensor<T> logsumexp(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
   profiler::Scope scope("logsumexp");
@@ -130,7 +131,7 @@ Tensor<R> reduce_rows(const Tensor<T>& x, int64_t axis, bool keepdim, const char
 }
 }  // namespace detail
 
-// Index of the largest value along axis (the first one on ties, NaN wins); no gradient.
+/// Index of the largest value along axis (the first one on ties, NaN wins); no gradient.
 template <class T>
 Tensor<int64_t> argmax(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
   return detail::reduce_rows<int64_t>(x, axis, keepdim, "argmax", [](const T* q, int64_t n, std::vector<T>&) {
@@ -141,8 +142,8 @@ Tensor<int64_t> argmax(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
   });
 }
 
-// Median along axis; for an even count the lower of the two middle values,
-// as PyTorch does. No gradient.
+/// Median along axis; for an even count the lower of the two middle values,
+/// as PyTorch does. No gradient.
 template <class T>
 Tensor<T> median(const Tensor<T>& x, int64_t axis, bool keepdim = false) {
   return detail::reduce_rows<T>(x, axis, keepdim, "median", [](const T* q, int64_t n, std::vector<T>& buf) {

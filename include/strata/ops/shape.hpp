@@ -1,8 +1,9 @@
 #pragma once
-// Views: reshape, permute, transpose, slice, select, expand, squeeze,
-// unsqueeze. Each shares storage with its input and records a backward rule
-// that maps the gradient back to the input's shape. Also contiguous(), clone()
-// and to<U>(), the copies.
+/// @file
+/// Views: reshape, permute, transpose, slice, select, expand, squeeze,
+/// unsqueeze. Each shares storage with its input and records a backward rule
+/// that maps the gradient back to the input's shape. Also contiguous(), clone()
+/// and to<U>(), the copies.
 #include <algorithm>
 #include <numeric>
 #include <vector>

@@ -1,7 +1,8 @@
 #pragma once
-// softmax and log_softmax along one axis, stable (the row max is subtracted).
-// The forward is one fused kernel; the backward rules recompute softmax from
-// the saved input, so they are differentiable again.
+/// @file
+/// softmax and log_softmax along one axis, stable (the row max is subtracted).
+/// The forward is one fused kernel; the backward rules recompute softmax from
+/// the saved input, so they are differentiable again.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -82,7 +83,7 @@ Tensor<T> softmax_kernel(const Tensor<T>& x_in, int axis) {
 
 }  // namespace detail
 
-// x: any, axis -> same shape; exp(x) / sum(exp(x), axis)
+/// x: any, axis -> same shape; exp(x) / sum(exp(x), axis)
 template <class T>
 Tensor<T> softmax(const Tensor<T>& x, int64_t axis) {
   profiler::Scope scope("softmax");
@@ -95,7 +96,7 @@ Tensor<T> softmax(const Tensor<T>& x, int64_t axis) {
   });
 }
 
-// x: any, axis -> same shape; x - logsumexp(x, axis)
+/// x: any, axis -> same shape; x - logsumexp(x, axis)
 template <class T>
 Tensor<T> log_softmax(const Tensor<T>& x, int64_t axis) {
   profiler::Scope scope("log_softmax");

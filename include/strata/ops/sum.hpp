@@ -1,10 +1,11 @@
 #pragma once
-// sum and sum_to, and the reduction kernels every reduction runs on (the
-// others: ops/reduce.hpp). Summation order is fixed by the shape alone
-// (chunks of kReduceChunk elements, or of rows when leading axes are reduced,
-// combined in order), so results are bitwise the same for any thread count.
-// sum_to, which sums a broadcast gradient back to its input's shape, is the
-// backward of every broadcasting op (and expand's, in ops/shape.hpp).
+/// @file
+/// sum and sum_to, and the reduction kernels every reduction runs on (the
+/// others: ops/reduce.hpp). Summation order is fixed by the shape alone
+/// (chunks of kReduceChunk elements, or of rows when leading axes are reduced,
+/// combined in order), so results are bitwise the same for any thread count.
+/// sum_to, which sums a broadcast gradient back to its input's shape, is the
+/// backward of every broadcasting op (and expand's, in ops/shape.hpp).
 #include <algorithm>
 #include <cmath>
 #include <initializer_list>
@@ -18,7 +19,7 @@
 
 namespace strata {
 
-// Axes to reduce: one axis, a list, or all (the default).
+/// Axes to reduce: one axis, a list, or all (the default).
 class Axes {
  public:
   Axes() : all_(true) {}
@@ -27,7 +28,7 @@ class Axes {
   Axes(std::initializer_list<int64_t> axes) : v_(axes) {}
   Axes(std::vector<int64_t> axes) : v_(std::move(axes)) {}  // NOLINT
   static Axes all() { return Axes(); }
-  // A mask over the dimensions of a tensor with `ndim` dimensions.
+  /// A mask over the dimensions of a tensor with `ndim` dimensions.
   std::vector<bool> mask(int ndim, const char* op) const {
     std::vector<bool> m(static_cast<std::size_t>(ndim), all_);
     for (int64_t a : v_) {
@@ -228,7 +229,7 @@ Tensor<T> unreduce(const Tensor<T>& g, const Shape& kept_shape, const Shape& in_
 
 }  // namespace detail
 
-// x: any -> x reduced over axes (kept as size 1 with keepdim)
+/// x: any -> x reduced over axes (kept as size 1 with keepdim)
 template <class T>
 Tensor<T> sum(const Tensor<T>& x, Axes axes = Axes::all(), bool keepdim = false) {
   profiler::Scope scope("sum");

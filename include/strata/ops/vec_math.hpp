@@ -1,20 +1,25 @@
 #pragma once
-// Vectorized float math for the fused elementwise kernels: exp and erf
-// (with e^{-x²}, which erf computes anyway and GELU's backward needs), each
-// written once over a lane type with the handful of operations the
-// polynomials need:
-//   VecF1  one float (the portable path, and a reference in the tests),
-//   VecF8  AVX2 + FMA (8 lanes), VecF16 AVX-512 (16 lanes),
-// each defined where the compiler can target it. NativeVecF is the one the
-// kernels use, chosen like every other kernel by core/isa.hpp.
-//
-// Accuracy against double precision: at most 0.91 ulp for erf and 1.02 for
-// exp over every 1024th float (tests/unit/test_ops.cpp checks <= 2 ulps on
-// every lane type, over 256 floats per binade and a dense grid). The polynomials are Chebyshev fits (mpmath.chebyfit):
-//   erf(x)  = x + x·(A(x²) - 1)                for |x| < 1,
-//   erf(|x|) = 1 - e^{-x²}·B((|x| - 2.46) / 1.46) for 1 <= |x|; B fits
-//             erfc(x)·e^{x²} on [1, 3.92], where float erf reaches 1,
-//   e^y = 2^n · (1 + r + r²·C(r)), n = round(y/ln2), |r| <= ln2/2.
+/// @file
+/// Vectorized float math for the fused elementwise kernels: exp and erf
+/// (with e^{-x²}, which erf computes anyway and GELU's backward needs), each
+/// written once over a lane type with the handful of operations the
+/// polynomials need:
+/// @verbatim
+///   VecF1  one float (the portable path, and a reference in the tests),
+///   VecF8  AVX2 + FMA (8 lanes), VecF16 AVX-512 (16 lanes),
+/// @endverbatim
+/// each defined where the compiler can target it. NativeVecF is the one the
+/// kernels use, chosen like every other kernel by core/isa.hpp.
+///
+/// Accuracy against double precision: at most 0.91 ulp for erf and 1.02 for
+/// exp over every 1024th float (tests/unit/test_ops.cpp checks <= 2 ulps on
+/// every lane type, over 256 floats per binade and a dense grid). The polynomials are Chebyshev fits (mpmath.chebyfit):
+/// @verbatim
+///   erf(x)  = x + x·(A(x²) - 1)                for |x| < 1,
+///   erf(|x|) = 1 - e^{-x²}·B((|x| - 2.46) / 1.46) for 1 <= |x|; B fits
+///             erfc(x)·e^{x²} on [1, 3.92], where float erf reaches 1,
+///   e^y = 2^n · (1 + r + r²·C(r)), n = round(y/ln2), |r| <= ln2/2.
+/// @endverbatim
 #include <bit>
 #include <cmath>
 #include <cstdint>

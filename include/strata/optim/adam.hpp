@@ -1,12 +1,15 @@
 #pragma once
-// Adam and AdamW, the updates of torch.optim.Adam / torch.optim.AdamW, per
-// element at update t of a parameter:
-//   AdamW only:  p = p * (1 - lr * wd)                 (decoupled weight decay)
-//   Adam only:   g = g + wd * p                        (L2 penalty in the gradient)
-//   m = beta1 * m + (1 - beta1) * g
-//   v = beta2 * v + (1 - beta2) * g * g
-//   p = p - (lr / (1 - beta1^t)) * m / (sqrt(v) / sqrt(1 - beta2^t) + eps)
-// State slots: "exp_avg" (m), "exp_avg_sq" (v).
+/// @file
+/// Adam and AdamW, the updates of torch.optim.Adam / torch.optim.AdamW, per
+/// element at update t of a parameter:
+/// @verbatim
+///   AdamW only:  p = p * (1 - lr * wd)                 (decoupled weight decay)
+///   Adam only:   g = g + wd * p                        (L2 penalty in the gradient)
+///   m = beta1 * m + (1 - beta1) * g
+///   v = beta2 * v + (1 - beta2) * g * g
+///   p = p - (lr / (1 - beta1^t)) * m / (sqrt(v) / sqrt(1 - beta2^t) + eps)
+/// @endverbatim
+/// State slots: "exp_avg" (m), "exp_avg_sq" (v).
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
@@ -60,10 +63,13 @@ struct ExactSqrt {
 
 }  // namespace strata::optim::detail
 
+/// @cond
+// Eigen's traits for the detail functor above: internal, kept out of the reference.
 template <class T>
 struct Eigen::internal::functor_traits<strata::optim::detail::ExactSqrt<T>> {
   enum { Cost = 5 * NumTraits<T>::MulCost, PacketAccess = strata::optim::detail::ExactSqrt<T>::kPacket };
 };
+/// @endcond
 
 namespace strata::optim {
 
@@ -74,7 +80,7 @@ struct AdamOptions {
   double eps = 1e-8;
   double weight_decay = 0.0;
 };
-// AdamW's default weight decay is PyTorch's (0.01).
+/// AdamW's default weight decay is PyTorch's (0.01).
 struct AdamWOptions {
   double lr = 1e-3;
   double beta1 = 0.9;
@@ -83,7 +89,7 @@ struct AdamWOptions {
   double weight_decay = 1e-2;
 };
 
-// The shared implementation of Adam and AdamW.
+/// The shared implementation of Adam and AdamW.
 template <class T>
 class AdamBase : public Optimizer<T> {
   using Base = Optimizer<T>;
@@ -167,7 +173,7 @@ class Adam : public AdamBase<T> {
       : AdamBase<T>("Adam", false, Optimizer<T>::single_group(std::move(params)), opt) {}
   Adam(std::vector<ParamGroup<T>> groups, AdamOptions opt = {})
       : AdamBase<T>("Adam", false, std::move(groups), opt) {}
-  // Adam(params, lr), the PyTorch habit: the other options at their defaults.
+  /// Adam(params, lr), the PyTorch habit: the other options at their defaults.
   Adam(std::vector<Tensor<T>> params, double lr) : Adam(std::move(params), AdamOptions{.lr = lr}) {}
   Adam(std::vector<ParamGroup<T>> groups, double lr) : Adam(std::move(groups), AdamOptions{.lr = lr}) {}
 };
@@ -179,7 +185,7 @@ class AdamW : public AdamBase<T> {
       : AdamBase<T>("AdamW", true, Optimizer<T>::single_group(std::move(params)), to_adam(opt)) {}
   AdamW(std::vector<ParamGroup<T>> groups, AdamWOptions opt = {})
       : AdamBase<T>("AdamW", true, std::move(groups), to_adam(opt)) {}
-  // AdamW(params, lr), the PyTorch habit: the other options at their defaults.
+  /// AdamW(params, lr), the PyTorch habit: the other options at their defaults.
   AdamW(std::vector<Tensor<T>> params, double lr) : AdamW(std::move(params), AdamWOptions{.lr = lr}) {}
   AdamW(std::vector<ParamGroup<T>> groups, double lr) : AdamW(std::move(groups), AdamWOptions{.lr = lr}) {}
 

@@ -1,8 +1,9 @@
 #pragma once
-// Gradient clipping, as torch.nn.utils.clip_grad_norm_ / clip_grad_value_.
-// Parameters without a gradient are skipped. The norm is accumulated in
-// double over fixed chunks combined in order, so it is the same for any
-// thread count.
+/// @file
+/// Gradient clipping, as torch.nn.utils.clip_grad_norm_ / clip_grad_value_.
+/// Parameters without a gradient are skipped. The norm is accumulated in
+/// double over fixed chunks combined in order, so it is the same for any
+/// thread count.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -18,8 +19,8 @@ namespace strata::optim {
 namespace clip_detail {
 inline constexpr int64_t kChunk = 8192;
 
-// Sum of |x|^p (or the max |x| when p is infinite) over one contiguous tensor,
-// appended chunk by chunk to `partial`.
+/// Sum of |x|^p (or the max |x| when p is infinite) over one contiguous tensor,
+/// appended chunk by chunk to `partial`.
 template <class T>
 void norm_partials(const Tensor<T>& g, double p, std::vector<double>& partial) {
   const T* x = g.data();
@@ -46,9 +47,9 @@ void norm_partials(const Tensor<T>& g, double p, std::vector<double>& partial) {
 }
 }  // namespace clip_detail
 
-// The norm of all gradients together (as if concatenated), before clipping;
-// when it exceeds max_norm every gradient is scaled by max_norm / (norm + 1e-6).
-// norm_type may be std::numeric_limits<double>::infinity() (max |g|).
+/// The norm of all gradients together (as if concatenated), before clipping;
+/// when it exceeds max_norm every gradient is scaled by max_norm / (norm + 1e-6).
+/// norm_type may be std::numeric_limits<double>::infinity() (max |g|).
 template <class T>
 double clip_grad_norm_(const std::vector<Tensor<T>>& params, double max_norm, double norm_type = 2.0,
                        bool error_if_nonfinite = false) {
@@ -79,7 +80,7 @@ double clip_grad_norm_(const std::vector<Tensor<T>>& params, double max_norm, do
   return total;
 }
 
-// Clamps every gradient element to [-clip_value, clip_value].
+/// Clamps every gradient element to [-clip_value, clip_value].
 template <class T>
 void clip_grad_value_(const std::vector<Tensor<T>>& params, double clip_value) {
   check<ValueError>(clip_value >= 0.0, "clip_grad_value_: clip_value must be non-negative, got ", clip_value);

@@ -1,13 +1,18 @@
 #pragma once
-// EMA<T>: an exponential moving average of a module's parameters, for
-// evaluation with smoothed weights.
-//   shadow = d * shadow + (1 - d) * param,   d = min(decay, (1 + n) / (10 + n))
-// where n counts the updates before this one (the warm-up keeps early,
-// mostly random weights from dominating; warmup = false uses d = decay).
-//
-//   optim::EMA<float> ema(model, 0.999);
-//   for (...) { ...; opt.step(); ema.update(model); }
-//   { auto guard = ema.swap_into(model); evaluate(model); }  // originals back here
+/// @file
+/// EMA<T>: an exponential moving average of a module's parameters, for
+/// evaluation with smoothed weights.
+/// @verbatim
+///   shadow = d * shadow + (1 - d) * param,   d = min(decay, (1 + n) / (10 + n))
+/// @endverbatim
+/// where n counts the updates before this one (the warm-up keeps early,
+/// mostly random weights from dominating; warmup = false uses d = decay).
+///
+/// @code
+///   optim::EMA<float> ema(model, 0.999);
+///   for (...) { ...; opt.step(); ema.update(model); }
+///   { auto guard = ema.swap_into(model); evaluate(model); }  // originals back here
+/// @endcode
 #include <algorithm>
 #include <cstdint>
 #include <map>
@@ -32,7 +37,7 @@ class EMA {
   static_assert(is_differentiable_v<T>, "EMA: parameters must be float or double");
 
  public:
-  // The shadow starts as a copy of the module's parameters.
+  /// The shadow starts as a copy of the module's parameters.
   EMA(const nn::Module<T>& module, double decay, bool warmup = true) : decay_(decay), warmup_(warmup) {
     check<ValueError>(decay >= 0.0 && decay <= 1.0, "EMA: decay must be in [0, 1], got ", decay);
     NoGradGuard ng;
@@ -42,7 +47,7 @@ class EMA {
     }
   }
 
-  // The decay the next update will use.
+  /// The decay the next update will use.
   double current_decay() const {
     if (!warmup_) return decay_;
     double n = static_cast<double>(updates_);
@@ -67,7 +72,7 @@ class EMA {
     ++updates_;
   }
 
-  // Overwrites the module's parameters with the EMA weights.
+  /// Overwrites the module's parameters with the EMA weights.
   void copy_to(const nn::Module<T>& module) const {
     check<ValueError>(!swapped_, "EMA.copy_to: the EMA weights are swapped into a module");
     auto params = matched(module, "EMA.copy_to");
@@ -78,9 +83,9 @@ class EMA {
     }
   }
 
-  // Puts the EMA weights into the module until the guard is destroyed, then
-  // the module's own weights come back (exactly: the values are swapped, not
-  // recomputed). Do not step an optimizer on the module meanwhile.
+  /// Puts the EMA weights into the module until the guard is destroyed, then
+  /// the module's own weights come back (exactly: the values are swapped, not
+  /// recomputed). Do not step an optimizer on the module meanwhile.
   class SwapGuard {
    public:
     SwapGuard(SwapGuard&& o) noexcept : ema_(std::exchange(o.ema_, nullptr)), params_(std::move(o.params_)) {}
@@ -88,7 +93,7 @@ class EMA {
     SwapGuard(const SwapGuard&) = delete;
     SwapGuard& operator=(const SwapGuard&) = delete;
     ~SwapGuard() { restore(); }
-    // Restores early (the destructor then does nothing).
+    /// Restores early (the destructor then does nothing).
     void restore() noexcept {
       if (!ema_) return;
       ema_->swap_values(params_);
@@ -113,10 +118,10 @@ class EMA {
 
   int64_t num_updates() const { return updates_; }
   double decay() const { return decay_; }
-  // The shadow weights under the module's parameter names (live handles).
+  /// The shadow weights under the module's parameter names (live handles).
   const nn::NamedTensors<T>& shadow() const { return shadow_; }
 
-  // Tensors "shadow.<parameter name>"; the count and decay in EMAState.
+  /// Tensors "shadow.<parameter name>"; the count and decay in EMAState.
   std::pair<nn::NamedTensors<T>, EMAState> state_dict() const {
     check<ValueError>(!swapped_, "EMA.state_dict: the EMA weights are swapped into a module");
     nn::NamedTensors<T> out;

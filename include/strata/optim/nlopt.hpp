@@ -1,18 +1,21 @@
 #pragma once
-// The NLopt bridge: minimize a scalar loss closure over parameter tensors with
-// any NLopt algorithm. Gradient-based algorithms (LD_LBFGS, LD_MMA, LD_SLSQP)
-// get their gradient from strata's autograd; derivative-free ones (LN_BOBYQA,
-// LN_COBYLA) run the closure with gradients off.
-//
-//   auto x = strata::tensor<double>({-1.2, 1.0}).requires_grad_();
-//   auto r = strata::optim::nlopt_minimize([&] { return rosenbrock(x); }, {x},
-//                                          {.algorithm = nlopt::LD_LBFGS});
-//
-// The parameters are packed into one flat vector of doubles (NLopt's x), in
-// the order given, each in row-major order. On return (and when NLopt fails)
-// the parameters hold the best point NLopt found.
-//
-// An optional component: link strata::nlopt; not part of strata.hpp.
+/// @file
+/// The NLopt bridge: minimize a scalar loss closure over parameter tensors with
+/// any NLopt algorithm. Gradient-based algorithms (LD_LBFGS, LD_MMA, LD_SLSQP)
+/// get their gradient from strata's autograd; derivative-free ones (LN_BOBYQA,
+/// LN_COBYLA) run the closure with gradients off.
+///
+/// @code
+///   auto x = strata::tensor<double>({-1.2, 1.0}).requires_grad_();
+///   auto r = strata::optim::nlopt_minimize([&] { return rosenbrock(x); }, {x},
+///                                          {.algorithm = nlopt::LD_LBFGS});
+/// @endcode
+///
+/// The parameters are packed into one flat vector of doubles (NLopt's x), in
+/// the order given, each in row-major order. On return (and when NLopt fails)
+/// the parameters hold the best point NLopt found.
+///
+/// An optional component: link strata::nlopt; not part of strata.hpp.
 #include <nlopt.hpp>
 
 #include <algorithm>
@@ -36,8 +39,8 @@
 
 namespace strata::optim {
 
-// Box bounds for one parameter tensor: empty = unbounded; one value = the same
-// bound for every element; numel values = one per element (row-major).
+/// Box bounds for one parameter tensor: empty = unbounded; one value = the same
+/// bound for every element; numel values = one per element (row-major).
 struct ParamBounds {
   std::vector<double> lower{}, upper{};
 
@@ -49,20 +52,23 @@ struct ParamBounds {
 
 struct NloptOptions {
   nlopt::algorithm algorithm = nlopt::LD_LBFGS;
-  // Stopping criteria; a value <= 0 turns a criterion off. NLopt stops at the
-  // first one met. With all off an algorithm may run until max_eval.
+  /// @name Stopping criteria
+  /// A value <= 0 turns a criterion off. NLopt stops at the
+  /// first one met. With all off an algorithm may run until max_eval.
+  //@{
   double ftol_rel = 1e-12;
   double ftol_abs = 0;
   double xtol_rel = 0;
   int max_eval = 10000;
   double max_time = 0;  // seconds
-  // Empty, or one entry per parameter tensor.
+  //@}
+  /// Empty, or one entry per parameter tensor.
   std::vector<ParamBounds> bounds{};
-  // Initial step for derivative-free algorithms (0 = NLopt's heuristic).
+  /// Initial step for derivative-free algorithms (0 = NLopt's heuristic).
   double initial_step = 0;
-  // NLopt's "roundoff limited" means it could not make progress, often at a
-  // good point; by default it is an error, as the issue asks; set false to get
-  // it back as an ordinary result (code nlopt::ROUNDOFF_LIMITED).
+  /// NLopt's "roundoff limited" means it could not make progress, often at a
+  /// good point; by default it is an error, as the issue asks; set false to get
+  /// it back as an ordinary result (code nlopt::ROUNDOFF_LIMITED).
   bool throw_on_roundoff = true;
 };
 
@@ -74,7 +80,7 @@ struct NloptResult {
   explicit operator bool() const { return code > 0; }
 };
 
-// The reason behind an NLopt result code, as a sentence.
+/// The reason behind an NLopt result code, as a sentence.
 inline std::string nlopt_reason(nlopt::result code) {
   switch (code) {
     case nlopt::SUCCESS: return "success (the algorithm's own convergence test passed)";
@@ -92,7 +98,7 @@ inline std::string nlopt_reason(nlopt::result code) {
   }
 }
 
-// Parses "LD_LBFGS" etc. (NLopt's own names).
+/// Parses "LD_LBFGS" etc. (NLopt's own names).
 inline nlopt::algorithm nlopt_algorithm_from_name(const std::string& name) {
   // Not nlopt_algorithm_from_string: it returns -1 in the enum for an unknown
   // name, a value the enum cannot hold (undefined behaviour).
@@ -213,10 +219,10 @@ inline void nlopt_fill_bounds(const std::vector<ParamBounds>& bounds, const std:
 
 }  // namespace detail
 
-// Minimizes loss() over params (float or double tensors; the loss has one
-// element). For a gradient-based algorithm every parameter must require grad.
-// An exception from the closure propagates unchanged; NLopt's own failures
-// become strata::Error (ValueError for invalid arguments) with NLopt's message.
+/// Minimizes loss() over params (float or double tensors; the loss has one
+/// element). For a gradient-based algorithm every parameter must require grad.
+/// An exception from the closure propagates unchanged; NLopt's own failures
+/// become strata::Error (ValueError for invalid arguments) with NLopt's message.
 template <class T>
 NloptResult nlopt_minimize(std::type_identity_t<std::function<Tensor<T>()>> loss, const std::vector<Tensor<T>>& params,
                            const NloptOptions& options = {}) {
@@ -310,8 +316,8 @@ NloptResult nlopt_minimize(std::type_identity_t<std::function<Tensor<T>()>> loss
   return result;
 }
 
-// The trainable parameters of a module (those that require grad, in
-// named_parameters() order; bounds index this list).
+/// The trainable parameters of a module (those that require grad, in
+/// named_parameters() order; bounds index this list).
 template <class T>
 NloptResult nlopt_minimize(std::type_identity_t<std::function<Tensor<T>()>> loss, const nn::Module<T>& module,
                            const NloptOptions& options = {}) {

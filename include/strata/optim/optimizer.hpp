@@ -1,17 +1,22 @@
 #pragma once
-// Optimizer<T>: parameter groups (per-group lr and weight decay), zero_grad,
-// step, and a state dict of plain named tensors plus a small metadata struct,
-// so a checkpoint writer can store it in safetensors (tensors) and JSON
-// (metadata). Names are stable:
-//   "step"                      optimizer steps taken (scalar)
-//   "state.<g>.<i>.step"        updates of parameter i of group g (scalar)
-//   "state.<g>.<i>.<slot>"      per-parameter buffers ("exp_avg", "momentum_buffer", ...)
-// A parameter that never received a gradient has no "state.<g>.<i>.*" entries
-// (as in PyTorch, its buffers are created at its first update).
-//
-//   auto groups = optim::param_groups_no_decay(model.named_parameters(), 0.1);
-//   optim::AdamW<float> opt(groups, {.lr = 3e-4});
-//   loss.backward(); opt.step(); opt.zero_grad();
+/// @file
+/// Optimizer<T>: parameter groups (per-group lr and weight decay), zero_grad,
+/// step, and a state dict of plain named tensors plus a small metadata struct,
+/// so a checkpoint writer can store it in safetensors (tensors) and JSON
+/// (metadata). Names are stable:
+/// @verbatim
+///   "step"                      optimizer steps taken (scalar)
+///   "state.<g>.<i>.step"        updates of parameter i of group g (scalar)
+///   "state.<g>.<i>.<slot>"      per-parameter buffers ("exp_avg", "momentum_buffer", ...)
+/// @endverbatim
+/// A parameter that never received a gradient has no "state.<g>.<i>.*" entries
+/// (as in PyTorch, its buffers are created at its first update).
+///
+/// @code
+///   auto groups = optim::param_groups_no_decay(model.named_parameters(), 0.1);
+///   optim::AdamW<float> opt(groups, {.lr = 3e-4});
+///   loss.backward(); opt.step(); opt.zero_grad();
+/// @endcode
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -31,7 +36,7 @@ namespace strata::optim {
 template <class T>
 using NamedTensors = nn::NamedTensors<T>;
 
-// An unset hyperparameter of a group: takes the optimizer's default.
+/// An unset hyperparameter of a group: takes the optimizer's default.
 inline constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
 
 template <class T>
@@ -47,8 +52,8 @@ struct ParamGroup {
   std::vector<std::string> names;  // optional; same length as params when given
 };
 
-// The usual rule: biases and 1-D parameters (norm weights and biases) get no
-// weight decay. Group 0 is decayed, group 1 is not; an empty group is left out.
+/// The usual rule: biases and 1-D parameters (norm weights and biases) get no
+/// weight decay. Group 0 is decayed, group 1 is not; an empty group is left out.
 template <class T>
 std::vector<ParamGroup<T>> param_groups_no_decay(const NamedTensors<T>& named, double weight_decay) {
   ParamGroup<T> decay, no_decay;
@@ -76,7 +81,7 @@ struct GroupMeta {
   std::vector<std::string> names;
 };
 
-// What does not belong in a tensor: exact counters and hyperparameters.
+/// What does not belong in a tensor: exact counters and hyperparameters.
 struct OptimizerMeta {
   std::string kind;  // "SGD", "Adam", "AdamW"
   int64_t step = 0;
@@ -99,7 +104,7 @@ class Optimizer {
   Optimizer(const Optimizer&) = delete;
   Optimizer& operator=(const Optimizer&) = delete;
 
-  // set_to_none (the default, as PyTorch 2) drops the gradients; otherwise they are zero-filled.
+  /// set_to_none (the default, as PyTorch 2) drops the gradients; otherwise they are zero-filled.
   void zero_grad(bool set_to_none = true) {
     NoGradGuard ng;
     for (auto& g : groups_)
@@ -109,8 +114,8 @@ class Optimizer {
       }
   }
 
-  // Updates every parameter that has a gradient. All gradients are checked
-  // before any parameter changes.
+  /// Updates every parameter that has a gradient. All gradients are checked
+  /// before any parameter changes.
   void step() {
     NoGradGuard ng;
     for (std::size_t gi = 0; gi < groups_.size(); ++gi)
@@ -163,8 +168,8 @@ class Optimizer {
     return out;
   }
 
-  // Copies the state in (nothing aliases `st` afterwards) and restores each
-  // group's lr and weight decay. Validates everything before changing anything.
+  /// Copies the state in (nothing aliases `st` afterwards) and restores each
+  /// group's lr and weight decay. Validates everything before changing anything.
   void load_state_dict(const OptimizerState<T>& st) {
     const std::string op = kind_ + ".load_state_dict";
     check<ValueError>(st.meta.kind == kind_, op, ": the state is from a ", st.meta.kind, " optimizer");
@@ -270,8 +275,8 @@ class Optimizer {
     return g;
   }
 
-  // One parameter's update, with grad mode off. p is contiguous; grad is a
-  // contiguous tensor of p's shape; s.step already counts this update.
+  /// One parameter's update, with grad mode off. p is contiguous; grad is a
+  /// contiguous tensor of p's shape; s.step already counts this update.
   virtual void update(const ParamGroup<T>& group, Tensor<T>& p, const Tensor<T>& grad, ParamState& s) = 0;
   virtual std::vector<std::pair<std::string, double>> hyper() const = 0;
 

@@ -1,14 +1,19 @@
 #pragma once
-// Schedules: values as functions of the step (0-based: value(s) is used by
-// the optimizer step that follows s earlier steps), and the stateful wrappers
-// that advance them:
-//   LRScheduler     sets each group's lr to base_lr * schedule(step), as torch's LambdaLR
-//   ScheduledValue  a scalar that follows a schedule (a loss weight, a temperature)
-// The learning-rate schedules return factors of the base lr.
-//
-//   optim::LRScheduler sched(opt, optim::CosineWarmup(500, 10000, 0.1));
-//   optim::ScheduledValue w_geo(optim::PiecewiseLinear::ramp(2000, 4000));  // GeoLAM: 0, then ramp to 1
-//   for (...) { loss = l_pix + w_geo.value() * l_geo; ...; opt.step(); sched.step(); w_geo.step(); }
+/// @file
+/// Schedules: values as functions of the step (0-based: value(s) is used by
+/// the optimizer step that follows s earlier steps), and the stateful wrappers
+/// that advance them:
+/// @verbatim
+///   LRScheduler     sets each group's lr to base_lr * schedule(step), as torch's LambdaLR
+///   ScheduledValue  a scalar that follows a schedule (a loss weight, a temperature)
+/// @endverbatim
+/// The learning-rate schedules return factors of the base lr.
+///
+/// @code
+///   optim::LRScheduler sched(opt, optim::CosineWarmup(500, 10000, 0.1));
+///   optim::ScheduledValue w_geo(optim::PiecewiseLinear::ramp(2000, 4000));  // GeoLAM: 0, then ramp to 1
+///   for (...) { loss = l_pix + w_geo.value() * l_geo; ...; opt.step(); sched.step(); w_geo.step(); }
+/// @endcode
 #include <cmath>
 #include <cstdint>
 #include <functional>
@@ -41,8 +46,8 @@ class Constant {
   double value_;
 };
 
-// start_factor at step 0, rising linearly to 1 at step warmup_steps, then 1
-// (torch's LinearLR with end_factor 1).
+/// start_factor at step 0, rising linearly to 1 at step warmup_steps, then 1
+/// (torch's LinearLR with end_factor 1).
 class LinearWarmup {
  public:
   explicit LinearWarmup(int64_t warmup_steps, double start_factor = 0.0)
@@ -60,8 +65,8 @@ class LinearWarmup {
   double start_;
 };
 
-// Linear warmup to 1 over warmup_steps, then a half cosine from 1 down to
-// min_factor at total_steps, then min_factor.
+/// Linear warmup to 1 over warmup_steps, then a half cosine from 1 down to
+/// min_factor at total_steps, then min_factor.
 class CosineWarmup {
  public:
   CosineWarmup(int64_t warmup_steps, int64_t total_steps, double min_factor = 0.0, double start_factor = 0.0)
@@ -83,7 +88,7 @@ class CosineWarmup {
   double min_;
 };
 
-// gamma^floor(step / step_size), as torch's StepLR.
+/// gamma^floor(step / step_size), as torch's StepLR.
 class StepDecay {
  public:
   StepDecay(int64_t step_size, double gamma) : size_(step_size), gamma_(gamma) {
@@ -99,9 +104,9 @@ class StepDecay {
   double gamma_;
 };
 
-// Linear between points (step, value), constant before the first and after
-// the last. Steps must not decrease; two points at one step make a jump (the
-// later value holds from that step on).
+/// Linear between points (step, value), constant before the first and after
+/// the last. Steps must not decrease; two points at one step make a jump (the
+/// later value holds from that step on).
 class PiecewiseLinear {
  public:
   explicit PiecewiseLinear(std::vector<std::pair<int64_t, double>> points) : pts_(std::move(points)) {
@@ -110,8 +115,8 @@ class PiecewiseLinear {
       check<ValueError>(pts_[i].first >= pts_[i - 1].first, "PiecewiseLinear: steps must not decrease, got ",
                         pts_[i - 1].first, " then ", pts_[i].first);
   }
-  // `from` up to step `start`, linearly to `to` at step `end`, then `to`
-  // (GeoLAM's loss-weight ramp: from 0, held for `start` steps, to 1).
+  /// `from` up to step `start`, linearly to `to` at step `end`, then `to`
+  /// (GeoLAM's loss-weight ramp: from 0, held for `start` steps, to 1).
   static PiecewiseLinear ramp(int64_t start, int64_t end, double from = 0.0, double to = 1.0) {
     check<ValueError>(start >= 0 && end >= start, "PiecewiseLinear::ramp: expected 0 <= start <= end, got ",
                       start, " and ", end);
@@ -133,7 +138,7 @@ class PiecewiseLinear {
   std::vector<std::pair<int64_t, double>> pts_;
 };
 
-// What a checkpoint needs to resume a schedule.
+/// What a checkpoint needs to resume a schedule.
 struct ScheduleState {
   int64_t step = 0;
   std::vector<double> base_lrs;  // LRScheduler only
@@ -142,8 +147,8 @@ struct ScheduleState {
 template <class T>
 class LRScheduler {
  public:
-  // Takes each group's current lr as its base lr and applies step 0. The
-  // optimizer must outlive the scheduler.
+  /// Takes each group's current lr as its base lr and applies step 0. The
+  /// optimizer must outlive the scheduler.
   LRScheduler(Optimizer<T>& opt, Schedule factor) : opt_(&opt), factor_(std::move(factor)) {
     check<ValueError>(static_cast<bool>(factor_), "LRScheduler: empty schedule");
     for (const auto& g : opt_->param_groups()) base_.push_back(g.lr);

@@ -1,10 +1,13 @@
 #pragma once
-// SGD with momentum, dampening, Nesterov and (L2) weight decay, the update of
-// torch.optim.SGD, in this order per element:
-//   d = g + wd * p
-//   buf = d at the first update, else momentum * buf + (1 - dampening) * d
-//   d = nesterov ? d + momentum * buf : buf          (when momentum != 0)
-//   p = p - lr * d
+/// @file
+/// SGD with momentum, dampening, Nesterov and (L2) weight decay, the update of
+/// torch.optim.SGD, in this order per element:
+/// @verbatim
+///   d = g + wd * p
+///   buf = d at the first update, else momentum * buf + (1 - dampening) * d
+///   d = nesterov ? d + momentum * buf : buf          (when momentum != 0)
+///   p = p - lr * d
+/// @endverbatim
 #include "../core/parallel.hpp"
 #include "optimizer.hpp"
 
@@ -24,7 +27,7 @@ class SGD : public Optimizer<T> {
 
  public:
   SGD(std::vector<Tensor<T>> params, SGDOptions opt) : SGD(Base::single_group(std::move(params)), opt) {}
-  // SGD(params, lr), the PyTorch habit: plain SGD, the other options at their defaults.
+  /// SGD(params, lr), the PyTorch habit: plain SGD, the other options at their defaults.
   SGD(std::vector<Tensor<T>> params, double lr) : SGD(std::move(params), SGDOptions{.lr = lr}) {}
   SGD(std::vector<ParamGroup<T>> groups, double lr) : SGD(std::move(groups), SGDOptions{.lr = lr}) {}
   SGD(std::vector<ParamGroup<T>> groups, SGDOptions opt)

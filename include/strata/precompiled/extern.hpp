@@ -1,11 +1,12 @@
 #pragma once
-// Included at the end of strata/strata.hpp when STRATA_PRECOMPILED is set (the
-// CMake target strata::precompiled sets it for whatever links it): declares
-// the float and double instantiations of the tensor core, autograd, ops and
-// attention (instantiations.inc) extern, so this translation unit links the
-// library's compiled copies instead of instantiating and optimizing its own.
-// Inline code the headers define in classes (nn modules, optimizers) still
-// compiles here.
+/// @file
+/// Included at the end of strata/strata.hpp when STRATA_PRECOMPILED is set (the
+/// CMake target strata::precompiled sets it for whatever links it): declares
+/// the float and double instantiations of the tensor core, autograd, ops and
+/// attention (instantiations.inc) extern, so this translation unit links the
+/// library's compiled copies instead of instantiating and optimizing its own.
+/// Inline code the headers define in classes (nn modules, optimizers) still
+/// compiles here.
 #include "isa_tag.hpp"
 
 namespace strata::precompiled {

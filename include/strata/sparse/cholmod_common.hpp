@@ -1,15 +1,16 @@
 #pragma once
-// CHOLMOD's workspace and status (cholmod_common), one per thread.
-//
-// Every CHOLMOD routine writes its status, statistics and scratch space into
-// the cholmod_common it is handed, so two threads sharing one would race.
-// Strata gives each thread its own, started on first use and finished when
-// the thread exits (thread_local RAII); that is what makes the sparse ops
-// safe to call from inside parallel_for or from any std::thread.
-//
-// Strata uses CHOLMOD's "long" interface (cholmod_l_*): indices are 64-bit,
-// the same as Strata's shapes. SuiteSparse 5.x (Debian 12) computes in
-// double precision only; float tensors are converted at the op boundary.
+/// @file
+/// CHOLMOD's workspace and status (cholmod_common), one per thread.
+///
+/// Every CHOLMOD routine writes its status, statistics and scratch space into
+/// the cholmod_common it is handed, so two threads sharing one would race.
+/// Strata gives each thread its own, started on first use and finished when
+/// the thread exits (thread_local RAII); that is what makes the sparse ops
+/// safe to call from inside parallel_for or from any std::thread.
+///
+/// Strata uses CHOLMOD's "long" interface (cholmod_l_*): indices are 64-bit,
+/// the same as Strata's shapes. SuiteSparse 5.x (Debian 12) computes in
+/// double precision only; float tensors are converted at the op boundary.
 #include <cholmod.h>
 
 #include <cstdint>
@@ -41,7 +42,7 @@ class CholmodCommon {
   cholmod_common common_;
 };
 
-// This thread's cholmod_common (never shared with another thread).
+/// This thread's cholmod_common (never shared with another thread).
 inline cholmod_common* cholmod_thread_common() {
   thread_local CholmodCommon common;
   return common.get();

@@ -1,17 +1,20 @@
 #pragma once
-// SparseMatrix: an immutable real m×n matrix in compressed-column (CSC) form,
-// double precision, laid out exactly as CHOLMOD's cholmod_sparse (packed,
-// sorted, 64-bit indices), so CHOLMOD routines read it in place.
-//
-//   std::vector<strata::Triplet> e{{0, 2, 1.0}, {1, 0, -3.5}};
-//   auto A = strata::SparseMatrix::from_triplets(2, 3, e);   // duplicates are summed
-//   auto y = strata::sparse_mm(A, x);                        // sparse/spmm.hpp
-//
-// It is built once (CHOLMOD's triplet-to-sparse conversion sorts the columns
-// and sums duplicates) and never changes afterwards, so copies share one
-// buffer and any number of threads may read it at once. The arrays are owned
-// by the matrix, not by a cholmod_common: a matrix built on one thread may be
-// used and destroyed on another.
+/// @file
+/// SparseMatrix: an immutable real m×n matrix in compressed-column (CSC) form,
+/// double precision, laid out exactly as CHOLMOD's cholmod_sparse (packed,
+/// sorted, 64-bit indices), so CHOLMOD routines read it in place.
+///
+/// @code
+///   std::vector<strata::Triplet> e{{0, 2, 1.0}, {1, 0, -3.5}};
+///   auto A = strata::SparseMatrix::from_triplets(2, 3, e);   // duplicates are summed
+///   auto y = strata::sparse_mm(A, x);                        // sparse/spmm.hpp
+/// @endcode
+///
+/// It is built once (CHOLMOD's triplet-to-sparse conversion sorts the columns
+/// and sums duplicates) and never changes afterwards, so copies share one
+/// buffer and any number of threads may read it at once. The arrays are owned
+/// by the matrix, not by a cholmod_common: a matrix built on one thread may be
+/// used and destroyed on another.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -27,7 +30,7 @@
 
 namespace strata {
 
-// One entry of a matrix in coordinate (COO) form.
+/// One entry of a matrix in coordinate (COO) form.
 struct Triplet {
   int64_t row = 0, col = 0;
   double value = 0.0;
@@ -35,11 +38,11 @@ struct Triplet {
 
 class SparseMatrix {
  public:
-  // The 0×0 matrix.
+  /// The 0×0 matrix.
   SparseMatrix() : SparseMatrix(0, 0, {0}, {}, {}) {}
 
-  // A rows×cols matrix holding `entries` (any order; duplicates are summed).
-  // Indices out of range and NaN/Inf values are rejected.
+  /// A rows×cols matrix holding `entries` (any order; duplicates are summed).
+  /// Indices out of range and NaN/Inf values are rejected.
   static SparseMatrix from_triplets(int64_t rows, int64_t cols, std::span<const Triplet> entries) {
     const char* op = "SparseMatrix::from_triplets";
     check<ShapeError>(rows >= 0 && cols >= 0, op, ": the shape must be non-negative, got [", rows, ",", cols, "]");
@@ -75,8 +78,8 @@ class SparseMatrix {
     return from_triplets(rows, cols, std::span<const Triplet>(entries));
   }
 
-  // torch.sparse_coo_tensor(indices, values, size): indices i64 [2, nnz]
-  // (row indices, then column indices), values [nnz] -> a [rows, cols] matrix.
+  /// torch.sparse_coo_tensor(indices, values, size): indices i64 [2, nnz]
+  /// (row indices, then column indices), values [nnz] -> a [rows, cols] matrix.
   template <Floating T>
   static SparseMatrix from_coo(const Tensor<int64_t>& indices, const Tensor<T>& values, int64_t rows, int64_t cols) {
     check<ShapeError>(indices.ndim() == 2 && indices.shape()[0] == 2, "SparseMatrix::from_coo: indices must be [2, nnz], got ",
@@ -96,12 +99,12 @@ class SparseMatrix {
   Shape shape() const { return {d_->rows, d_->cols}; }
   int64_t nnz() const { return static_cast<int64_t>(d_->values.size()); }
 
-  // CSC arrays: column j's entries are row_indices()[col_ptr()[j] .. col_ptr()[j+1]), rows ascending.
+  /// CSC arrays: column j's entries are row_indices()[col_ptr()[j] .. col_ptr()[j+1]), rows ascending.
   std::span<const int64_t> col_ptr() const { return d_->col_ptr; }
   std::span<const int64_t> row_indices() const { return d_->row_idx; }
   std::span<const double> values() const { return d_->values; }
 
-  // Aᵀ (a new matrix, computed by CHOLMOD).
+  /// Aᵀ (a new matrix, computed by CHOLMOD).
   SparseMatrix transpose() const {
     cholmod_common* c = cholmod_thread_common();
     cholmod_sparse* s = cholmod_l_transpose(cholmod(), 1, c);
@@ -112,7 +115,7 @@ class SparseMatrix {
   }
   SparseMatrix t() const { return transpose(); }
 
-  // The dense [rows, cols] matrix (for tests and small matrices).
+  /// The dense [rows, cols] matrix (for tests and small matrices).
   template <Floating T>
   Tensor<T> to_dense() const {
     Tensor<T> out = zeros<T>(shape());
@@ -123,9 +126,9 @@ class SparseMatrix {
     return out;
   }
 
-  // A read-only CHOLMOD view of this matrix, to pass to CHOLMOD routines that
-  // take a cholmod_sparse* but do not modify it (cholmod_l_sdmult,
-  // cholmod_l_transpose, ...). Valid while this matrix (or a copy) lives.
+  /// A read-only CHOLMOD view of this matrix, to pass to CHOLMOD routines that
+  /// take a cholmod_sparse* but do not modify it (cholmod_l_sdmult,
+  /// cholmod_l_transpose, ...). Valid while this matrix (or a copy) lives.
   cholmod_sparse* cholmod() const { return &d_->view; }
 
  private:

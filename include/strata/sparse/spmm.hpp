@@ -1,20 +1,23 @@
 #pragma once
-// Sparse × dense products through CHOLMOD (cholmod_l_sdmult), differentiable
-// in the dense argument.
-//
-//   y = strata::sparse_mm(A, x);   // A [m, n] sparse; x [n, c] or [B, n, c] -> [m, c] or [B, m, c]
-//
-// A is a constant: it takes no gradient (SparseMatrix is not a tensor and is
-// never part of the graph); the gradient flows to x only, dx = Aᵀ·dy.
-// Structurally absent entries of A are never read, so a NaN in a row of x
-// that A does not touch stays out of y (a dense matmul would spread it).
-//
-// CHOLMOD 5.x is double only: float x is converted to double at the boundary
-// and the result rounded back to float once. The batch is one product: x is
-// laid out as the n × (B·c) column-major matrix CHOLMOD expects and A is
-// applied to all B·c columns; the columns are split over threads in chunks
-// whose size depends on the problem only, each thread with its own
-// cholmod_common, so results are bitwise the same for any thread count.
+/// @file
+/// Sparse × dense products through CHOLMOD (cholmod_l_sdmult), differentiable
+/// in the dense argument.
+///
+/// @code
+///   y = strata::sparse_mm(A, x);   // A [m, n] sparse; x [n, c] or [B, n, c] -> [m, c] or [B, m, c]
+/// @endcode
+///
+/// A is a constant: it takes no gradient (SparseMatrix is not a tensor and is
+/// never part of the graph); the gradient flows to x only, dx = Aᵀ·dy.
+/// Structurally absent entries of A are never read, so a NaN in a row of x
+/// that A does not touch stays out of y (a dense matmul would spread it).
+///
+/// CHOLMOD 5.x is double only: float x is converted to double at the boundary
+/// and the result rounded back to float once. The batch is one product: x is
+/// laid out as the n × (B·c) column-major matrix CHOLMOD expects and A is
+/// applied to all B·c columns; the columns are split over threads in chunks
+/// whose size depends on the problem only, each thread with its own
+/// cholmod_common, so results are bitwise the same for any thread count.
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
@@ -99,8 +102,8 @@ Tensor<T> sparse_mm_op(const SparseMatrix& a, const Tensor<T>& x, bool transpose
 
 }  // namespace detail
 
-// torch.sparse.mm with a batch: a [m, n] (sparse, no gradient), x [n, c] or
-// [B, n, c] -> [m, c] or [B, m, c]. Differentiable in x: dx = aᵀ·dy.
+/// torch.sparse.mm with a batch: a [m, n] (sparse, no gradient), x [n, c] or
+/// [B, n, c] -> [m, c] or [B, m, c]. Differentiable in x: dx = aᵀ·dy.
 template <Floating T>
 Tensor<T> sparse_mm(const SparseMatrix& a, const Tensor<T>& x) {
   check<ShapeError>(x.ndim() == 2 || x.ndim() == 3, "sparse_mm: x must be [n, c] or [B, n, c], got ", x.shape());

@@ -1,12 +1,15 @@
 #pragma once
-// Gradient checking as public API, in the spirit of Stan Math's expect_ad:
-// compare autograd's gradients with central finite differences in double,
-// report the worst element, check second derivatives through
-// Hessian-vector products, and check that bad inputs are rejected the same
-// way with and without autograd.
-//
-//   auto r = strata::gradcheck([](const auto& in) { return strata::tanh(in[0] * in[1]); }, {x, y});
-//   EXPECT_TRUE(r) << r;
+/// @file
+/// Gradient checking as public API, in the spirit of Stan Math's expect_ad:
+/// compare autograd's gradients with central finite differences in double,
+/// report the worst element, check second derivatives through
+/// Hessian-vector products, and check that bad inputs are rejected the same
+/// way with and without autograd.
+///
+/// @code
+///   auto r = strata::gradcheck([](const auto& in) { return strata::tanh(in[0] * in[1]); }, {x, y});
+///   EXPECT_TRUE(r) << r;
+/// @endcode
 #include <cmath>
 #include <functional>
 #include <ostream>
@@ -132,7 +135,7 @@ inline void compare(const char* what, int input, const Tensor<double>& analytic,
 
 }  // namespace detail
 
-// First derivatives of fn at `inputs` (every input is differentiated).
+/// First derivatives of fn at `inputs` (every input is differentiated).
 inline GradcheckResult gradcheck(const GradcheckFn& fn, const std::vector<Tensor<double>>& inputs,
                                  GradcheckOptions opt = {}) {
   GradcheckResult r;
@@ -163,8 +166,8 @@ inline GradcheckResult gradcheck(const GradcheckFn& fn, const std::vector<Tensor
   return r;
 }
 
-// Second derivatives: the Hessian-vector product H·v from double backward,
-// against central differences of the gradient along v.
+/// Second derivatives: the Hessian-vector product H·v from double backward,
+/// against central differences of the gradient along v.
 inline GradcheckResult gradgradcheck(const GradcheckFn& fn, const std::vector<Tensor<double>>& inputs,
                                      GradcheckOptions opt = {}) {
   GradcheckResult r;
@@ -208,8 +211,8 @@ inline GradcheckResult gradgradcheck(const GradcheckFn& fn, const std::vector<Te
   return r;
 }
 
-// fn must throw strata::Error on `inputs` both without autograd and with every
-// input requiring grad; a gradient path that skips validation fails here.
+/// fn must throw strata::Error on `inputs` both without autograd and with every
+/// input requiring grad; a gradient path that skips validation fails here.
 inline GradcheckResult check_rejects(const GradcheckFn& fn, const std::vector<Tensor<double>>& inputs) {
   GradcheckResult r;
   auto throws = [&](bool grad) {

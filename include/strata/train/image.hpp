@@ -1,10 +1,13 @@
 #pragma once
-// PNG writing without libpng, and image grids of a batch (reconstructions,
-// samples). The encoder stores the pixels uncompressed: a zlib stream of
-// "stored" deflate blocks. The files are larger than libpng's, but the code is
-// a page, needs no library, and any PNG reader decodes it.
-//
-//   strata::train::save_image_grid("recon.png", batch /* [N,H,W,C], float in [0,1] */, {.nrow = 8});
+/// @file
+/// PNG writing without libpng, and image grids of a batch (reconstructions,
+/// samples). The encoder stores the pixels uncompressed: a zlib stream of
+/// "stored" deflate blocks. The files are larger than libpng's, but the code is
+/// a page, needs no library, and any PNG reader decodes it.
+///
+/// @code
+///   strata::train::save_image_grid("recon.png", batch /* [N,H,W,C], float in [0,1] */, {.nrow = 8});
+/// @endcode
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -19,7 +22,7 @@
 
 namespace strata::train {
 
-// CRC-32 (ISO 3309, as PNG uses it); pass the previous value to continue.
+/// CRC-32 (ISO 3309, as PNG uses it); pass the previous value to continue.
 inline uint32_t crc32(const uint8_t* data, std::size_t n, uint32_t crc = 0) {
   static const std::array<uint32_t, 256> table = [] {
     std::array<uint32_t, 256> t{};
@@ -35,7 +38,7 @@ inline uint32_t crc32(const uint8_t* data, std::size_t n, uint32_t crc = 0) {
   return ~crc;
 }
 
-// Adler-32 (RFC 1950); pass the previous value to continue.
+/// Adler-32 (RFC 1950); pass the previous value to continue.
 inline uint32_t adler32(const uint8_t* data, std::size_t n, uint32_t adler = 1) {
   constexpr uint32_t kMod = 65521;
   uint32_t a = adler & 0xFFFF, b = adler >> 16;
@@ -89,8 +92,8 @@ inline std::vector<uint8_t> zlib_stored(const std::vector<uint8_t>& raw) {
 }
 }  // namespace detail
 
-// PNG bytes of 8-bit pixels, row-major height x width x channels
-// (1 gray, 2 gray+alpha, 3 RGB, 4 RGBA).
+/// PNG bytes of 8-bit pixels, row-major height x width x channels
+/// (1 gray, 2 gray+alpha, 3 RGB, 4 RGBA).
 inline std::vector<uint8_t> encode_png(const uint8_t* pixels, int64_t height, int64_t width, int channels) {
   check<ShapeError>(height > 0 && width > 0, "encode_png: image must be non-empty, got ", height, "x", width);
   check<ShapeError>(channels >= 1 && channels <= 4, "encode_png: expected 1 to 4 channels, got ", channels);
@@ -122,7 +125,7 @@ inline std::vector<uint8_t> encode_png(const uint8_t* pixels, int64_t height, in
   return out;
 }
 
-// image: [H, W] or [H, W, C] with C in 1..4.
+/// image: [H, W] or [H, W, C] with C in 1..4.
 inline std::vector<uint8_t> encode_png(const Tensor<uint8_t>& image) {
   check<ShapeError>(image.ndim() == 2 || image.ndim() == 3, "encode_png: expected an image [H,W] or [H,W,C], got ",
                     image.shape());
@@ -142,7 +145,7 @@ inline void write_png(const std::string& path, const Tensor<uint8_t>& image) {
   check<IoError>(f.good(), "write_png: writing '", path, "' failed");
 }
 
-// uint8 pixels from a float image in [0, 1] (clamped, rounded); uint8 passes through.
+/// uint8 pixels from a float image in [0, 1] (clamped, rounded); uint8 passes through.
 template <class T>
 Tensor<uint8_t> to_uint8_image(const Tensor<T>& x) {
   if constexpr (std::is_same_v<T, uint8_t>) {
@@ -168,8 +171,8 @@ struct GridOptions {
   uint8_t pad_value = 0;  // padding colour (every channel)
 };
 
-// batch: [N, H, W, C] (C in 1..4) or [N, H, W]; uint8, or float in [0, 1]
-// -> [rows*(H+p)+p, cols*(W+p)+p, C] uint8 with cols = min(nrow, N).
+/// batch: [N, H, W, C] (C in 1..4) or [N, H, W]; uint8, or float in [0, 1]
+/// -> [rows*(H+p)+p, cols*(W+p)+p, C] uint8 with cols = min(nrow, N).
 template <class T>
 Tensor<uint8_t> image_grid(const Tensor<T>& batch, const GridOptions& o = {}) {
   check<ShapeError>(batch.ndim() == 3 || batch.ndim() == 4,

@@ -1,20 +1,23 @@
 #pragma once
-// A seeded, deterministic data loader over the index range [0, n):
-// per-epoch shuffling, batching, sharding by rank, and prefetching on a
-// background thread.
-//
-//   strata::train::Sampler s(n, {.batch_size = 32, .seed = 7, .rank = r, .world_size = w});
-//   strata::train::Prefetcher<Batch> loader(s, make_batch, /*depth=*/4);
-//   for (int64_t step = 0; step < steps; ++step) { Batch b = loader.next(); ... }
-//   save(loader.state());  ...  loader.set_state(saved);  // resume
-//
-// Epoch e's order is a pure function of (seed, e): a Fisher-Yates shuffle
-// driven by Generator(seed ^ mix(e)), the same on every rank. Rank r takes
-// the r-th of world_size equal contiguous slices of that permutation; the
-// n % world_size indices left over are skipped that epoch (they fall
-// elsewhere in other epochs), so every rank runs the same number of steps.
-// The batches a Prefetcher hands out are exactly Sampler's, whatever its
-// depth: prefetching changes when a batch is made, never which.
+/// @file
+/// A seeded, deterministic data loader over the index range [0, n):
+/// per-epoch shuffling, batching, sharding by rank, and prefetching on a
+/// background thread.
+///
+/// @code
+///   strata::train::Sampler s(n, {.batch_size = 32, .seed = 7, .rank = r, .world_size = w});
+///   strata::train::Prefetcher<Batch> loader(s, make_batch, /*depth=*/4);
+///   for (int64_t step = 0; step < steps; ++step) { Batch b = loader.next(); ... }
+///   save(loader.state());  ...  loader.set_state(saved);  // resume
+/// @endcode
+///
+/// Epoch e's order is a pure function of (seed, e): a Fisher-Yates shuffle
+/// driven by Generator(seed ^ mix(e)), the same on every rank. Rank r takes
+/// the r-th of world_size equal contiguous slices of that permutation; the
+/// n % world_size indices left over are skipped that epoch (they fall
+/// elsewhere in other epochs), so every rank runs the same number of steps.
+/// The batches a Prefetcher hands out are exactly Sampler's, whatever its
+/// depth: prefetching changes when a batch is made, never which.
 #include <algorithm>
 #include <condition_variable>
 #include <cstdint>
@@ -42,7 +45,7 @@ struct LoaderOptions {
   int64_t world_size = 1;
 };
 
-// Where a loader is: the next batch is batch `position` of epoch `epoch`.
+/// Where a loader is: the next batch is batch `position` of epoch `epoch`.
 struct LoaderState {
   int64_t epoch = 0;
   int64_t position = 0;
@@ -69,14 +72,14 @@ class Sampler {
 
   int64_t size() const { return n_; }
   const LoaderOptions& options() const { return o_; }
-  // Indices this rank sees per epoch.
+  /// Indices this rank sees per epoch.
   int64_t shard_size() const { return n_ / o_.world_size; }
   int64_t batches_per_epoch() const {
     const int64_t m = shard_size();
     return o_.drop_last ? m / o_.batch_size : (m + o_.batch_size - 1) / o_.batch_size;
   }
 
-  // The whole epoch's order (identical on every rank).
+  /// The whole epoch's order (identical on every rank).
   std::vector<int64_t> permutation(int64_t epoch) const {
     std::vector<int64_t> p(static_cast<std::size_t>(n_));
     std::iota(p.begin(), p.end(), int64_t{0});
@@ -92,7 +95,7 @@ class Sampler {
     }
     return p;
   }
-  // This rank's slice of the epoch.
+  /// This rank's slice of the epoch.
   std::vector<int64_t> shard(int64_t epoch) const {
     std::vector<int64_t> p = permutation(epoch);
     const int64_t m = shard_size();
@@ -101,7 +104,7 @@ class Sampler {
   }
   std::vector<int64_t> batch(int64_t epoch, int64_t b) const { return slice(shard(epoch), b); }
 
-  // Cursor use: the next batch's indices, advancing across epochs.
+  /// Cursor use: the next batch's indices, advancing across epochs.
   std::vector<int64_t> next() {
     check<ValueError>(batches_per_epoch() > 0, "Sampler: no batches per epoch (", shard_size(),
                       " indices per rank, batch_size ", o_.batch_size, o_.drop_last ? ", drop_last" : "", ")");
@@ -139,10 +142,10 @@ class Sampler {
   std::vector<int64_t> cache_;
 };
 
-// Makes the sampler's batches with make_batch(indices), up to `depth` ahead on
-// a background thread (depth 0: on the caller's thread, at next()). An
-// exception from make_batch is rethrown by the next() that would have
-// returned that batch, and by every next() after it until set_state().
+/// Makes the sampler's batches with make_batch(indices), up to `depth` ahead on
+/// a background thread (depth 0: on the caller's thread, at next()). An
+/// exception from make_batch is rethrown by the next() that would have
+/// returned that batch, and by every next() after it until set_state().
 template <class Batch>
 class Prefetcher {
  public:
@@ -188,9 +191,9 @@ class Prefetcher {
     return std::move(*item.batch);
   }
 
-  // The position after the last batch next() returned: save it to resume.
+  /// The position after the last batch next() returned: save it to resume.
   LoaderState state() const { return consumer_; }
-  // Restarts from a saved state (drops prefetched batches and a pending error).
+  /// Restarts from a saved state (drops prefetched batches and a pending error).
   void set_state(LoaderState s) {
     stop();
     sampler_.set_state(s);

@@ -1,46 +1,51 @@
 #pragma once
-// The one training loop: every Strata trainer is this loop with its own step
-// and evaluation plugged in. It owns what each trainer would otherwise write
-// again — resume, graceful stop, periodic checkpoints and evaluations,
-// metrics, the progress bar, the projected total time — so each of those is
-// right in one place.
-//
-//   train::Resumable<float> state{.model = &net, .optimizer = &opt, .scheduler = &sched};
-//   train::TrainLoop<float> loop({.name = "mlp", .steps = 1000, .checkpoint_dir = "run/checkpoints",
-//                                 .checkpoint_every = 100, .resume = "auto", .metrics = "run/metrics.jsonl"},
-//                                state, identity);
-//   train::bind_loader(loop, loader);                  // its position is saved and restored
-//   train::LoopResult r = loop.run(
-//       [&](int64_t step) { ...; return train::StepOutput{.loss = l, .metrics = {{"lr", lr}}}; },
-//       [&](int64_t step) { return train::MetricRow{{"loss", held_out_loss()}}; });  // optional
-//
-// The resume policy (the `resume` option, a trainer's --resume):
-//   none (or empty)  a fresh run. A checkpoint folder that already holds
-//                    checkpoints is an error naming the newest, so a good
-//                    checkpoint is never overwritten by mistake.
-//   auto             the newest checkpoint that opens. Every newer one that
-//                    does not is named with the reason it was skipped. A
-//                    folder whose checkpoints all fail to open is an error,
-//                    never a silent fresh start; an empty folder starts fresh
-//                    and says so.
-//   <path>           that file; an error when it does not open.
-// A restored checkpoint must carry this run's identity (everything that
-// changes the run's numbers: model, data, optimizer settings, seeds, and
-// whatever else the trainer puts in it); another identity is an error that
-// shows both. The identity is where a trainer records what a resume must
-// agree with (a precision, a world size): the loop compares it whole.
-//
-// A run is a function of its step hook and its state: batches drawn from the
-// bound loader (or from the step number) and every RNG in the Resumable, so
-// a run stopped at any step and resumed ends with the bits of one that never
-// stopped. SIGINT/SIGTERM (StopSignal) save a checkpoint at the next step
-// boundary and return with stopped = true.
-//
-// Ranks: only the rank whose RunRank::rank is 0 writes checkpoints and
-// metrics and prints; every rank resumes from the same file. The loop needs
-// no communication of its own; a data-parallel layer averages gradients
-// inside the step hook and, through `after_checkpoint`, lets the other ranks
-// wait until rank 0's file is in place.
+/// @file
+/// The one training loop: every Strata trainer is this loop with its own step
+/// and evaluation plugged in. It owns what each trainer would otherwise write
+/// again — resume, graceful stop, periodic checkpoints and evaluations,
+/// metrics, the progress bar, the projected total time — so each of those is
+/// right in one place.
+///
+/// @code
+///   train::Resumable<float> state{.model = &net, .optimizer = &opt, .scheduler = &sched};
+///   train::TrainLoop<float> loop({.name = "mlp", .steps = 1000, .checkpoint_dir = "run/checkpoints",
+///                                 .checkpoint_every = 100, .resume = "auto", .metrics = "run/metrics.jsonl"},
+///                                state, identity);
+///   train::bind_loader(loop, loader);                  // its position is saved and restored
+///   train::LoopResult r = loop.run(
+///       [&](int64_t step) { ...; return train::StepOutput{.loss = l, .metrics = {{"lr", lr}}}; },
+///       [&](int64_t step) { return train::MetricRow{{"loss", held_out_loss()}}; });  // optional
+/// @endcode
+///
+/// The resume policy (the `resume` option, a trainer's --resume):
+/// @verbatim
+///   none (or empty)  a fresh run. A checkpoint folder that already holds
+///                    checkpoints is an error naming the newest, so a good
+///                    checkpoint is never overwritten by mistake.
+///   auto             the newest checkpoint that opens. Every newer one that
+///                    does not is named with the reason it was skipped. A
+///                    folder whose checkpoints all fail to open is an error,
+///                    never a silent fresh start; an empty folder starts fresh
+///                    and says so.
+///   <path>           that file; an error when it does not open.
+/// @endverbatim
+/// A restored checkpoint must carry this run's identity (everything that
+/// changes the run's numbers: model, data, optimizer settings, seeds, and
+/// whatever else the trainer puts in it); another identity is an error that
+/// shows both. The identity is where a trainer records what a resume must
+/// agree with (a precision, a world size): the loop compares it whole.
+///
+/// A run is a function of its step hook and its state: batches drawn from the
+/// bound loader (or from the step number) and every RNG in the Resumable, so
+/// a run stopped at any step and resumed ends with the bits of one that never
+/// stopped. SIGINT/SIGTERM (StopSignal) save a checkpoint at the next step
+/// boundary and return with stopped = true.
+///
+/// Ranks: only the rank whose RunRank::rank is 0 writes checkpoints and
+/// metrics and prints; every rank resumes from the same file. The loop needs
+/// no communication of its own; a data-parallel layer averages gradients
+/// inside the step hook and, through `after_checkpoint`, lets the other ranks
+/// wait until rank 0's file is in place.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -66,7 +71,7 @@
 
 namespace strata::train {
 
-// Which process of a data-parallel run this is (rank 0 alone writes and prints).
+/// Which process of a data-parallel run this is (rank 0 alone writes and prints).
 struct RunRank {
   int rank = 0;
   int size = 1;
@@ -92,8 +97,8 @@ struct LoopOptions {
   std::function<void()> after_checkpoint{};           // on every rank, after each checkpoint is written
 };
 
-// What one step reports: its loss (before the update; a non-finite loss
-// stops the run with an error) and the rest of its train row.
+/// What one step reports: its loss (before the update; a non-finite loss
+/// stops the run with an error) and the rest of its train row.
 struct StepOutput {
   double loss = 0;
   MetricRow metrics{};           // logged after "loss"
@@ -101,11 +106,11 @@ struct StepOutput {
 };
 
 using StepHook = std::function<StepOutput(int64_t step)>;
-// The held-out evaluation at `step`; its row is logged as split "eval" (an
-// empty row logs nothing).
+/// The held-out evaluation at `step`; its row is logged as split "eval" (an
+/// empty row logs nothing).
 using EvalHook = std::function<MetricRow(int64_t step)>;
 
-// The mean of the first (head) or last (tail) n values; NaN when empty.
+/// The mean of the first (head) or last (tail) n values; NaN when empty.
 inline double head_mean(const std::vector<double>& v, std::size_t n) {
   n = std::min(n, v.size());
   if (n == 0) return std::numeric_limits<double>::quiet_NaN();
@@ -135,8 +140,8 @@ struct LoopResult {
   double loss_tail(std::size_t n = 10) const { return tail_mean(losses, n); }
 };
 
-// The resume decision for a checkpoint folder: the file to restore (none:
-// start fresh) and what was skipped on the way, by the policy above.
+/// The resume decision for a checkpoint folder: the file to restore (none:
+/// start fresh) and what was skipped on the way, by the policy above.
 struct ResumePlan {
   std::optional<std::string> path;
   std::vector<std::string> skipped;  // "'<file>': <why>", newest first
@@ -187,8 +192,8 @@ inline ResumePlan plan_resume(const io::CheckpointManager& manager, const std::s
 template <class T>
 class TrainLoop {
  public:
-  // `state` holds what a checkpoint saves and restores; `identity` is what a
-  // resumed checkpoint must agree with (it becomes state.config).
+  /// `state` holds what a checkpoint saves and restores; `identity` is what a
+  /// resumed checkpoint must agree with (it becomes state.config).
   TrainLoop(LoopOptions options, Resumable<T>& state, nlohmann::json identity)
       : o_(std::move(options)), state_(state), identity_(std::move(identity)) {
     check<ValueError>(o_.steps >= 0, "TrainLoop: steps must be >= 0, got ", o_.steps);
@@ -205,15 +210,15 @@ class TrainLoop {
     if (!o_.checkpoint_dir.empty()) manager_.emplace(o_.checkpoint_dir, o_.keep_checkpoints);
   }
 
-  // Where the loader's position comes from and goes back to (both optional:
-  // a run that draws its batches from the step number needs neither).
+  /// Where the loader's position comes from and goes back to (both optional:
+  /// a run that draws its batches from the step number needs neither).
   void set_loader(std::function<LoaderState()> get, std::function<void(const LoaderState&)> set) {
     loader_state_ = std::move(get);
     restore_loader_ = std::move(set);
   }
 
-  // Resolves the resume option and restores the state; returns the step the
-  // run continues from. run() calls it when the caller has not.
+  /// Resolves the resume option and restores the state; returns the step the
+  /// run continues from. run() calls it when the caller has not.
   int64_t resume() {
     if (resumed_) return step_;
     resumed_ = true;
@@ -361,8 +366,8 @@ class TrainLoop {
   std::string resumed_from_;
 };
 
-// Binds a Sampler or a Prefetcher (anything with state() and set_state()) as
-// the loop's loader.
+/// Binds a Sampler or a Prefetcher (anything with state() and set_state()) as
+/// the loop's loader.
 template <class T, class Loader>
 void bind_loader(TrainLoop<T>& loop, Loader& loader) {
   loop.set_loader([&loader] { return loader.state(); }, [&loader](const LoaderState& s) { loader.set_state(s); });

@@ -1,22 +1,25 @@
 #pragma once
-// Metrics logs: JSON Lines (one flat object per step or eval) and CSV, each
-// line flushed as it is written so a crashed run keeps its history.
-//
-//   strata::train::MetricsLogger log({.jsonl = "run/metrics.jsonl", .csv = "run/metrics.csv"});
-//   log.log(step, "train", {{"loss", loss}, {"lr", lr}});
-//   log.log(step, "eval", {{"loss", val_loss}});
-//
-// JSONL lines look like {"step":10,"split":"train","loss":0.25,"lr":0.001};
-// non-finite numbers are written as null (JSON has no NaN).
-//
-// CSV: the columns are step, split, then either the columns given up front or
-// the keys of the first row, in that order. A later row may leave columns out
-// (empty cells) but may not bring a key that is not a column: that is a
-// ValueError naming the key, raised before anything is written, so declare
-// every key up front when train and eval rows differ. Appending to an existing
-// CSV reuses its header.
-//
-// read_metrics() reads either format back (used by plot.hpp).
+/// @file
+/// Metrics logs: JSON Lines (one flat object per step or eval) and CSV, each
+/// line flushed as it is written so a crashed run keeps its history.
+///
+/// @code
+///   strata::train::MetricsLogger log({.jsonl = "run/metrics.jsonl", .csv = "run/metrics.csv"});
+///   log.log(step, "train", {{"loss", loss}, {"lr", lr}});
+///   log.log(step, "eval", {{"loss", val_loss}});
+/// @endcode
+///
+/// JSONL lines look like {"step":10,"split":"train","loss":0.25,"lr":0.001};
+/// non-finite numbers are written as null (JSON has no NaN).
+///
+/// CSV: the columns are step, split, then either the columns given up front or
+/// the keys of the first row, in that order. A later row may leave columns out
+/// (empty cells) but may not bring a key that is not a column: that is a
+/// ValueError naming the key, raised before anything is written, so declare
+/// every key up front when train and eval rows differ. Appending to an existing
+/// CSV reuses its header.
+///
+/// read_metrics() reads either format back (used by plot.hpp).
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -32,7 +35,7 @@
 
 namespace strata::train {
 
-// A number, an integer or a string.
+/// A number, an integer or a string.
 class MetricValue {
  public:
   template <class N>
@@ -54,7 +57,7 @@ class MetricValue {
     return NAN;
   }
   const std::string& string() const { return std::get<std::string>(v_); }
-  // Shortest text that reads back to the same value.
+  /// Shortest text that reads back to the same value.
   std::string text() const {
     if (auto* s = std::get_if<std::string>(&v_)) return *s;
     char buf[32];
@@ -123,7 +126,7 @@ inline MetricRow with_step(int64_t step, const std::string& split, const MetricR
 }
 }  // namespace detail
 
-// One JSON object per line.
+/// One JSON object per line.
 class JsonlWriter {
  public:
   explicit JsonlWriter(const std::string& path, bool append = false)
@@ -149,7 +152,7 @@ class JsonlWriter {
 
 inline std::vector<std::string> parse_csv_line(const std::string& line);
 
-// CSV with a fixed header (see the top of this file).
+/// CSV with a fixed header (see the top of this file).
 class CsvWriter {
  public:
   explicit CsvWriter(const std::string& path, std::vector<std::string> columns = {}, bool append = false)
@@ -170,7 +173,7 @@ class CsvWriter {
     check<IoError>(out_.is_open(), "CsvWriter: cannot open '", path, "' for writing");
   }
 
-  // Throws ValueError (and writes nothing) when the row has a key that is not a column.
+  /// Throws ValueError (and writes nothing) when the row has a key that is not a column.
   void check_row(const MetricRow& row) const {
     if (columns_.empty()) return;
     for (const auto& [k, v] : row) {
@@ -249,7 +252,7 @@ class MetricsLogger {
 
 // ---- reading back
 
-// Splits one CSV record (RFC 4180 quoting; no embedded newlines).
+/// Splits one CSV record (RFC 4180 quoting; no embedded newlines).
 inline std::vector<std::string> parse_csv_line(const std::string& line) {
   std::vector<std::string> out(1);
   bool quoted = false;
@@ -412,8 +415,8 @@ class FlatJsonParser {
 };
 }  // namespace detail
 
-// Reads a metrics file written by MetricsLogger (".csv" by extension, else
-// JSON Lines). CSV cells left empty are omitted from their row.
+/// Reads a metrics file written by MetricsLogger (".csv" by extension, else
+/// JSON Lines). CSV cells left empty are omitted from their row.
 inline std::vector<MetricRow> read_metrics(const std::string& path) {
   std::ifstream in(path);
   check<IoError>(static_cast<bool>(in), "read_metrics: cannot open '", path, "'");

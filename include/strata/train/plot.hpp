@@ -1,14 +1,17 @@
 #pragma once
-// Plots for a training run: loss curves from a metrics file (JSONL or CSV, as
-// MetricsLogger writes them) to PNG through gnuplot, when gnuplot is
-// installed; and (image.hpp) PNG images and image grids of tensors.
-//
-//   std::string why;
-//   if (!strata::train::plot_metrics("run/metrics.jsonl", "run/loss.png", {}, &why))
-//     std::cerr << "no plot: " << why << "\n";
-//
-// A missing or failing gnuplot returns false with the reason: a plot is never
-// worth failing a training run for.
+/// @file
+/// Plots for a training run: loss curves from a metrics file (JSONL or CSV, as
+/// MetricsLogger writes them) to PNG through gnuplot, when gnuplot is
+/// installed; and (image.hpp) PNG images and image grids of tensors.
+///
+/// @code
+///   std::string why;
+///   if (!strata::train::plot_metrics("run/metrics.jsonl", "run/loss.png", {}, &why))
+///     std::cerr << "no plot: " << why << "\n";
+/// @endcode
+///
+/// A missing or failing gnuplot returns false with the reason: a plot is never
+/// worth failing a training run for.
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -62,8 +65,9 @@ inline std::pair<int, std::string> run_command(const std::string& cmd) {
 }
 }  // namespace detail
 
-// One line per (split, key): e.g. "train loss" and "eval loss". Returns false
-// (and sets *message) when there is nothing to plot or gnuplot is missing or fails.
+/// Plots the curves of a metrics file into a PNG through gnuplot, one line per (split, key), as in
+/// "train loss" and "eval loss". Returns false
+/// (and sets *message) when there is nothing to plot or gnuplot is missing or fails.
 inline bool plot_metrics(const std::string& metrics_path, const std::string& png_path, const PlotOptions& o = {},
                          std::string* message = nullptr) {
   auto fail = [&](const std::string& why) {

@@ -1,15 +1,20 @@
 #pragma once
-// A progress bar for long loops, on stderr by default:
-//
-//   train  420/1000 [========>           ]  42% 12.3 it/s ETA 00:47 loss=0.1234 lr=0.0003
-//
-// On a terminal it redraws one line in place (\r, at most every
-// min_redraw_seconds); otherwise (a log file, CI) it prints one plain line
-// every `every` steps and one at the end, so logs stay readable.
-//
-//   strata::train::Progress bar(steps, {.desc = "train"});
-//   for (...) { ...; bar.update(1, {{"loss", l}}); }
-//   bar.finish();  // also done by the destructor
+/// @file
+/// A progress bar for long loops, on stderr by default:
+///
+/// @verbatim
+///   train  420/1000 [========>           ]  42% 12.3 it/s ETA 00:47 loss=0.1234 lr=0.0003
+/// @endverbatim
+///
+/// On a terminal it redraws one line in place (\r, at most every
+/// min_redraw_seconds); otherwise (a log file, CI) it prints one plain line
+/// every `every` steps and one at the end, so logs stay readable.
+///
+/// @code
+///   strata::train::Progress bar(steps, {.desc = "train"});
+///   for (...) { ...; bar.update(1, {{"loss", l}}); }
+///   bar.finish();  // also done by the destructor
+/// @endcode
 #include <unistd.h>
 
 #include <algorithm>
@@ -87,7 +92,7 @@ class Progress {
     }
   }
 
-  // Advances by n steps and records the latest metrics (keys keep their first order).
+  /// Advances by n steps and records the latest metrics (keys keep their first order).
   void update(int64_t n = 1, const Metrics& metrics = {}) { set_step(step_ + n, metrics); }
   void set_step(int64_t step, const Metrics& metrics = {}) {
     if (finished_) return;
@@ -108,7 +113,7 @@ class Progress {
       }
     metrics_.emplace_back(key, value);
   }
-  // Final line (terminal: ends the redrawn line with a newline). Idempotent.
+  /// Final line (terminal: ends the redrawn line with a newline). Idempotent.
   void finish() {
     if (finished_) return;
     finished_ = true;
@@ -121,7 +126,7 @@ class Progress {
     opt_.out->flush();
   }
 
-  // The status line without control characters.
+  /// The status line without control characters.
   std::string line(double now) const {
     std::string s = opt_.desc.empty() ? "" : opt_.desc + " ";
     s += std::to_string(step_) + "/" + std::to_string(total_);

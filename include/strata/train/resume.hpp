@@ -1,16 +1,19 @@
 #pragma once
-// Everything a training run needs to resume bitwise where it stopped, as one
-// checkpoint: model (and its buffers), optimizer moments and counters, the LR
-// schedule, EMA shadows, every RNG's (seed, offset), the data loader's place,
-// the step and the run's config.
-//
-//   train::Resumable<float> run;
-//   run.model = &net; run.optimizer = &opt; run.scheduler = &sched; run.ema = &ema;
-//   run.generators = {{"dropout", &gen}};
-//   run.step = step; run.loader = loader.state();
-//   manager.save(step, train::capture(run));          // crash-safe
-//   ...
-//   if (auto path = manager.resolve_resume("auto")) { train::restore(io::CheckpointFile(*path), run); ... }
+/// @file
+/// Everything a training run needs to resume bitwise where it stopped, as one
+/// checkpoint: model (and its buffers), optimizer moments and counters, the LR
+/// schedule, EMA shadows, every RNG's (seed, offset), the data loader's place,
+/// the step and the run's config.
+///
+/// @code
+///   train::Resumable<float> run;
+///   run.model = &net; run.optimizer = &opt; run.scheduler = &sched; run.ema = &ema;
+///   run.generators = {{"dropout", &gen}};
+///   run.step = step; run.loader = loader.state();
+///   manager.save(step, train::capture(run));          // crash-safe
+///   ...
+///   if (auto path = manager.resolve_resume("auto")) { train::restore(io::CheckpointFile(*path), run); ... }
+/// @endcode
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -68,8 +71,8 @@ inline optim::OptimizerMeta optimizer_meta_from(const nlohmann::json& j) {
 }
 }  // namespace detail
 
-// Snapshot of the run as checkpoint data (tensors are copied, so training may
-// go on while the snapshot is written).
+/// Snapshot of the run as checkpoint data (tensors are copied, so training may
+/// go on while the snapshot is written).
 template <class T>
 io::CheckpointData capture(const Resumable<T>& r) {
   io::CheckpointData d;
@@ -100,8 +103,8 @@ io::CheckpointData capture(const Resumable<T>& r) {
   return d;
 }
 
-// Puts a checkpoint's state back into the run. Every piece the run has must
-// be in the checkpoint (a clear IoError names what is missing).
+/// Puts a checkpoint's state back into the run. Every piece the run has must
+/// be in the checkpoint (a clear IoError names what is missing).
 template <class T>
 void restore(const io::CheckpointFile& f, Resumable<T>& r) {
   const nlohmann::json& m = f.meta();

@@ -1,8 +1,9 @@
 #pragma once
-// Graceful stop: while a StopSignal lives, SIGINT and SIGTERM only set a flag
-// that the training loop polls, so it can save a checkpoint and exit cleanly.
-// A second signal of the same kind falls through to the previous handler
-// (Ctrl-C twice still kills a stuck run).
+/// @file
+/// Graceful stop: while a StopSignal lives, SIGINT and SIGTERM only set a flag
+/// that the training loop polls, so it can save a checkpoint and exit cleanly.
+/// A second signal of the same kind falls through to the previous handler
+/// (Ctrl-C twice still kills a stuck run).
 #include <csignal>
 
 #include "../core/error.hpp"
