@@ -44,11 +44,11 @@ struct GroupMask {
 template <class T>
 struct AttentionOptions {
   bool causal = false;           // bottom-right aligned: query i reads key j iff j <= i + M - N
-  std::optional<double> scale;   // default 1/sqrt(D)
-  Tensor<T> bias;                // additive, broadcastable to [B,H,N,M], added after scaling; differentiable
-  Tensor<bool> mask;             // broadcastable to [B,H,N,M]; true = may attend
-  std::vector<int64_t> key_lengths;  // per batch element: keys j >= key_lengths[b] are masked
-  std::optional<GroupMask> group;
+  std::optional<double> scale{};   // default 1/sqrt(D)
+  Tensor<T> bias{};                // additive, broadcastable to [B,H,N,M], added after scaling; differentiable
+  Tensor<bool> mask{};             // broadcastable to [B,H,N,M]; true = may attend
+  std::vector<int64_t> key_lengths{};  // per batch element: keys j >= key_lengths[b] are masked
+  std::optional<GroupMask> group{};
   AttentionImpl impl = AttentionImpl::automatic;
 };
 

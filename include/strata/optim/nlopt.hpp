@@ -67,7 +67,7 @@ struct NloptOptions {
   /// Initial step for derivative-free algorithms (0 = NLopt's heuristic).
   double initial_step = 0;
   /// NLopt's "roundoff limited" means it could not make progress, often at a
-  /// good point; by default it is an error, as the issue asks; set false to get
+  /// good point; by default it is an error, since a silent stop can hide a bad result; set false to get
   /// it back as an ordinary result (code nlopt::ROUNDOFF_LIMITED).
   bool throw_on_roundoff = true;
 };

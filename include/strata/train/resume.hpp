@@ -3,7 +3,8 @@
 /// Everything a training run needs to resume bitwise where it stopped, as one
 /// checkpoint: model (and its buffers), optimizer moments and counters, the LR
 /// schedule, EMA shadows, every RNG's (seed, offset), the data loader's place,
-/// the step and the run's config.
+/// the step and the run's config. train::TrainLoop (train/loop.hpp) saves
+/// and restores it for you; by hand it reads:
 ///
 /// @code
 ///   train::Resumable<float> run;
@@ -12,7 +13,7 @@
 ///   run.step = step; run.loader = loader.state();
 ///   manager.save(step, train::capture(run));          // crash-safe
 ///   ...
-///   if (auto path = manager.resolve_resume("auto")) { train::restore(io::CheckpointFile(*path), run); ... }
+///   if (auto path = train::plan_resume(manager, "auto").path) { train::restore(io::CheckpointFile(*path), run); ... }
 /// @endcode
 #include <nlohmann/json.hpp>
 #include <optional>
