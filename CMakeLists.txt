@@ -111,8 +111,10 @@ endif()
 # compiled once. What links it compiles with STRATA_PRECOMPILED=1, which
 # declares those instantiations extern (strata/precompiled/extern.hpp); the
 # headers stay header-only for everyone else. It is compiled with the flags of
-# strata's own targets (-march=native unless STRATA_PORTABLE): a program
-# compiled for another instruction set fails to link (precompiled/isa_tag.hpp).
+# strata's own targets (-march=native unless STRATA_PORTABLE), and passes its
+# -march on to what links it, whose inlined kernels must be those of the same
+# instruction set; a file compiled for another set anyway fails to link
+# (precompiled/isa_tag.hpp).
 option(STRATA_PRECOMPILED_LIBRARY
        "Build strata::precompiled and link strata's own tests, examples and benchmarks to it"
        ${PROJECT_IS_TOP_LEVEL})
@@ -123,6 +125,9 @@ if(STRATA_PRECOMPILED_LIBRARY)
   set_target_properties(strata_precompiled PROPERTIES EXPORT_NAME precompiled POSITION_INDEPENDENT_CODE ON)
   target_link_libraries(strata_precompiled PUBLIC strata PRIVATE strata_dev)
   target_compile_definitions(strata_precompiled INTERFACE STRATA_PRECOMPILED=1)
+  if(NOT STRATA_PORTABLE AND STRATA_HAVE_MARCH_NATIVE)
+    target_compile_options(strata_precompiled INTERFACE -march=native)
+  endif()
 endif()
 
 if((STRATA_BUILD_EXAMPLES OR STRATA_BUILD_TESTS) AND EXISTS "${PROJECT_SOURCE_DIR}/examples/geolam/geolam.cmake")

@@ -183,8 +183,12 @@ foreach(_src IN LISTS _strata_unit_sources)
 endforeach()
 
 # ---------------------------------------------------------------- integration
-# An outside project uses strata (a) through add_subdirectory and (b) through an
-# installed package found with find_package.  Each builds and runs the consumer.
+# An outside project uses strata (tests/consumer/) the ways a user can: through
+# add_subdirectory, through FetchContent, through an installed package found
+# with find_package, and through add_subdirectory linking strata::precompiled.
+# Each builds and runs the consumer, which is compiled with -Werror and strict
+# warnings; none needs anything of this build tree but its configure step (the
+# package test installs its headers and package files, which need no build).
 set(_strata_consumer_args
   -DSTRATA_SOURCE_DIR=${PROJECT_SOURCE_DIR}
   -DSTRATA_BUILD_DIR=${PROJECT_BINARY_DIR}
@@ -194,13 +198,34 @@ set(_strata_consumer_args
   "-DCXX_COMPILER=${CMAKE_CXX_COMPILER}"
   "-DCXX_LAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER}"
   "-DPREFIX_PATH=${CMAKE_PREFIX_PATH}")
+set(_strata_consumer_script ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
 
 add_test(NAME consumer_subdir
   COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
           -DMODE=subdir -DBUILD_TYPE=Debug
           -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdir
-          -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-set(_strata_integration_tests consumer_subdir)
+          -P ${_strata_consumer_script})
+# Its output is what the precompiled build must print too.
+set_tests_properties(consumer_subdir PROPERTIES FIXTURES_SETUP strata_consumer_output)
+
+# Release: the optimizer's warnings (g++'s -Wmaybe-uninitialized and kin) only
+# show in an optimized build.
+add_test(NAME consumer_fetchcontent
+  COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
+          -DMODE=fetchcontent -DBUILD_TYPE=Release
+          -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-fetchcontent
+          -P ${_strata_consumer_script})
+
+# Header-only and precompiled give the same program: the same checks pass and
+# the same lines are printed as by consumer_subdir.
+add_test(NAME consumer_precompiled
+  COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
+          -DMODE=subdir -DPRECOMPILED=ON -DBUILD_TYPE=Debug
+          -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-precompiled
+          -DEXPECT_OUTPUT=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdir/output.txt
+          -P ${_strata_consumer_script})
+set_tests_properties(consumer_precompiled PROPERTIES FIXTURES_REQUIRED strata_consumer_output)
+set(_strata_integration_tests consumer_subdir consumer_fetchcontent consumer_precompiled)
 
 if(STRATA_INSTALL)
   add_test(NAME consumer_package
@@ -208,7 +233,7 @@ if(STRATA_INSTALL)
             -DMODE=package -DBUILD_TYPE=Debug
             -DINSTALL_PREFIX=${PROJECT_BINARY_DIR}/consumer-install
             -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-package
-            -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+            -P ${_strata_consumer_script})
   list(APPEND _strata_integration_tests consumer_package)
 endif()
 set_tests_properties(${_strata_integration_tests} PROPERTIES

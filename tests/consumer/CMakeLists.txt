@@ -1,23 +1,94 @@
-# A project outside strata that uses it, either as an installed package or
-# through add_subdirectory:
-#   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=package -DCMAKE_PREFIX_PATH=<prefix>
-#   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=subdir  -DSTRATA_SOURCE_DIR=<strata>
+# A project outside strata that uses it in each of the ways a user can:
+#   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=package      -DCMAKE_PREFIX_PATH=<prefix>
+#   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=subdir       -DSTRATA_SOURCE_DIR=<strata>
+#   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=fetchcontent -DSTRATA_SOURCE_DIR=<strata>
+# add -DSTRATA_PRECOMPILED_LIBRARY=ON (subdir, fetchcontent) to build strata::precompiled
+# and link the consumer to it.
 cmake_minimum_required(VERSION 3.21)
 project(consumer LANGUAGES CXX)
 
-set(CONSUMER_MODE "package" CACHE STRING "How to get strata: package or subdir")
-set_property(CACHE CONSUMER_MODE PROPERTY STRINGS package subdir)
+set(CONSUMER_MODE "package" CACHE STRING "How to get strata: package, subdir or fetchcontent")
+set_property(CACHE CONSUMER_MODE PROPERTY STRINGS package subdir fetchcontent)
 get_filename_component(_default_strata_dir "${CMAKE_CURRENT_SOURCE_DIR}/../.." ABSOLUTE)
-set(STRATA_SOURCE_DIR "${_default_strata_dir}" CACHE PATH "strata source tree (subdir mode)")
+set(STRATA_SOURCE_DIR "${_default_strata_dir}" CACHE PATH "strata source tree (subdir and fetchcontent modes)")
 
 if(CONSUMER_MODE STREQUAL "subdir")
   add_subdirectory("${STRATA_SOURCE_DIR}" "${CMAKE_CURRENT_BINARY_DIR}/strata")
+elseif(CONSUMER_MODE STREQUAL "fetchcontent")
+  # A local source tree, as CI has no network; a user would give GIT_REPOSITORY
+  # and GIT_TAG instead, and nothing else changes.
+  include(FetchContent)
+  FetchContent_Declare(strata SOURCE_DIR "${STRATA_SOURCE_DIR}")
+  FetchContent_MakeAvailable(strata)
 elseif(CONSUMER_MODE STREQUAL "package")
-  find_package(strata 0.1 CONFIG REQUIRED)
+  if(STRATA_PRECOMPILED_LIBRARY)
+    message(FATAL_ERROR "consumer: the installed package has no strata::precompiled; "
+                        "use STRATA_PRECOMPILED_LIBRARY with subdir or fetchcontent")
+  endif()
+  find_package(strata 0.1 CONFIG REQUIRED OPTIONAL_COMPONENTS sparse nlopt)
   message(STATUS "consumer: strata ${strata_VERSION} from ${strata_DIR}")
 else()
-  message(FATAL_ERROR "CONSUMER_MODE must be package or subdir, not '${CONSUMER_MODE}'")
+  message(FATAL_ERROR "CONSUMER_MODE must be package, subdir or fetchcontent, not '${CONSUMER_MODE}'")
 endif()
 
 add_executable(consumer main.cpp)
+# ISO C++20, as -Wpedantic means it (not g++'s GNU dialect).
+set_target_properties(consumer PROPERTIES CXX_EXTENSIONS OFF)
 target_link_libraries(consumer PRIVATE strata::strata)
+# The optional components, where strata found their dependencies.
+set(_used "")
+if(TARGET strata::sparse)
+  target_sources(consumer PRIVATE sparse.cpp)
+  target_link_libraries(consumer PRIVATE strata::sparse)
+  target_compile_definitions(consumer PRIVATE CONSUMER_HAVE_SPARSE=1)
+  list(APPEND _used sparse)
+endif()
+if(TARGET strata::nlopt)
+  target_sources(consumer PRIVATE nlopt.cpp)
+  target_link_libraries(consumer PRIVATE strata::nlopt)
+  target_compile_definitions(consumer PRIVATE CONSUMER_HAVE_NLOPT=1)
+  list(APPEND _used nlopt)
+endif()
+if(STRATA_PRECOMPILED_LIBRARY)
+  target_link_libraries(consumer PRIVATE strata::precompiled)
+  list(APPEND _used precompiled)
+endif()
+list(JOIN _used " " _used)
+message(STATUS "consumer (${CONSUMER_MODE}): strata::strata and [${_used}]")
+
+# A user's strict warnings, on the consumer alone: any warning from a strata
+# header fails the build. An installed package's include directory would be a
+# system one (-isystem, no warnings), so it is made an ordinary one here
+# (CMake 3.25 and later; its dependencies' stay system ones).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options(consumer PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Werror)
+endif()
+if(CONSUMER_MODE STREQUAL "package" AND CMAKE_VERSION VERSION_GREATER_EQUAL 3.25)
+  set_property(TARGET strata::strata PROPERTY SYSTEM OFF)
+endif()
+
+# main.cpp, sparse.cpp and nlopt.cpp include every public header of the tree
+# they are built against; a header added without them fails here.
+if(CONSUMER_MODE STREQUAL "package")
+  get_target_property(_strata_include strata::strata INTERFACE_INCLUDE_DIRECTORIES)
+  list(GET _strata_include 0 _strata_include)
+else()
+  set(_strata_include "${STRATA_SOURCE_DIR}/include")
+endif()
+file(GLOB_RECURSE _strata_headers RELATIVE "${_strata_include}" "${_strata_include}/strata/*.hpp")
+set(_consumer_text "")
+foreach(_src main.cpp sparse.cpp nlopt.cpp)
+  file(READ "${CMAKE_CURRENT_SOURCE_DIR}/${_src}" _text)
+  string(APPEND _consumer_text "${_text}")
+endforeach()
+set(_missing "")
+foreach(_h IN LISTS _strata_headers)
+  string(FIND "${_consumer_text}" "#include <${_h}>" _at)
+  if(_at EQUAL -1)
+    list(APPEND _missing "${_h}")
+  endif()
+endforeach()
+if(_missing)
+  list(JOIN _missing ", " _missing)
+  message(FATAL_ERROR "consumer: public headers no consumer source includes: ${_missing}")
+endif()

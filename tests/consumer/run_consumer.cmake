@@ -1,7 +1,10 @@
 # cmake -P script: configure, build and run tests/consumer against strata.
-#   -DMODE=subdir|package  -DSTRATA_SOURCE_DIR -DSTRATA_BUILD_DIR -DCONSUMER_SOURCE_DIR
-#   -DCONSUMER_BINARY_DIR  -DINSTALL_PREFIX (package) -DBUILD_TYPE -DGENERATOR
-#   -DMAKE_PROGRAM -DCXX_COMPILER -DCXX_LAUNCHER -DPREFIX_PATH
+#   -DMODE=subdir|package|fetchcontent  -DSTRATA_SOURCE_DIR -DSTRATA_BUILD_DIR
+#   -DCONSUMER_SOURCE_DIR -DCONSUMER_BINARY_DIR  -DINSTALL_PREFIX (package)
+#   -DPRECOMPILED=ON (subdir, fetchcontent: build and link strata::precompiled)
+#   -DEXPECT_OUTPUT=<file> (the program must print exactly what this file holds)
+#   -DBUILD_TYPE -DGENERATOR -DMAKE_PROGRAM -DCXX_COMPILER -DCXX_LAUNCHER -DPREFIX_PATH
+# The program's output is left in <CONSUMER_BINARY_DIR>/output.txt.
 cmake_minimum_required(VERSION 3.21)
 
 foreach(_v MODE STRATA_SOURCE_DIR CONSUMER_SOURCE_DIR CONSUMER_BINARY_DIR)
@@ -12,13 +15,17 @@ endforeach()
 if(NOT BUILD_TYPE)
   set(BUILD_TYPE Release)
 endif()
+set(_name "${MODE}")
+if(PRECOMPILED)
+  set(_name "${MODE}, precompiled")
+endif()
 
 function(run)
   string(REPLACE ";" " " _shown "${ARGN}")
-  message(STATUS "consumer(${MODE}): ${_shown}")
+  message(STATUS "consumer(${_name}): ${_shown}")
   execute_process(COMMAND ${ARGN} RESULT_VARIABLE _rc)
   if(NOT _rc EQUAL 0)
-    message(FATAL_ERROR "consumer(${MODE}): command failed (${_rc}): ${_shown}")
+    message(FATAL_ERROR "consumer(${_name}): command failed (${_rc}): ${_shown}")
   endif()
 endfunction()
 
@@ -27,18 +34,24 @@ if(MODE STREQUAL "package")
   if(NOT INSTALL_PREFIX OR NOT STRATA_BUILD_DIR)
     message(FATAL_ERROR "run_consumer.cmake: package mode needs -DINSTALL_PREFIX and -DSTRATA_BUILD_DIR")
   endif()
+  if(PRECOMPILED)
+    message(FATAL_ERROR "run_consumer.cmake: PRECOMPILED is for subdir and fetchcontent modes")
+  endif()
   file(REMOVE_RECURSE "${INSTALL_PREFIX}")
   run(${CMAKE_COMMAND} --install "${STRATA_BUILD_DIR}" --prefix "${INSTALL_PREFIX}"
       --config "${BUILD_TYPE}")
   set(_prefix_path "${INSTALL_PREFIX};${PREFIX_PATH}")
-elseif(NOT MODE STREQUAL "subdir")
-  message(FATAL_ERROR "run_consumer.cmake: MODE must be subdir or package, not '${MODE}'")
+elseif(NOT MODE STREQUAL "subdir" AND NOT MODE STREQUAL "fetchcontent")
+  message(FATAL_ERROR "run_consumer.cmake: MODE must be subdir, package or fetchcontent, not '${MODE}'")
 endif()
 
 file(REMOVE_RECURSE "${CONSUMER_BINARY_DIR}")
 set(_configure ${CMAKE_COMMAND} -S "${CONSUMER_SOURCE_DIR}" -B "${CONSUMER_BINARY_DIR}"
     -DCONSUMER_MODE=${MODE} "-DSTRATA_SOURCE_DIR=${STRATA_SOURCE_DIR}"
     "-DCMAKE_BUILD_TYPE=${BUILD_TYPE}" "-DCMAKE_PREFIX_PATH=${_prefix_path}")
+if(PRECOMPILED)
+  list(APPEND _configure -DSTRATA_PRECOMPILED_LIBRARY=ON)
+endif()
 if(GENERATOR)
   list(APPEND _configure -G "${GENERATOR}")
 endif()
@@ -55,11 +68,32 @@ run(${_configure})
 run(${CMAKE_COMMAND} --build "${CONSUMER_BINARY_DIR}" --config "${BUILD_TYPE}")
 
 # Single- and multi-config generators put the executable in different places.
-foreach(_exe "${CONSUMER_BINARY_DIR}/consumer" "${CONSUMER_BINARY_DIR}/${BUILD_TYPE}/consumer"
+set(_exe "")
+foreach(_candidate "${CONSUMER_BINARY_DIR}/consumer" "${CONSUMER_BINARY_DIR}/${BUILD_TYPE}/consumer"
         "${CONSUMER_BINARY_DIR}/consumer.exe" "${CONSUMER_BINARY_DIR}/${BUILD_TYPE}/consumer.exe")
-  if(EXISTS "${_exe}")
-    run("${_exe}")
-    return()
+  if(EXISTS "${_candidate}")
+    set(_exe "${_candidate}")
+    break()
   endif()
 endforeach()
-message(FATAL_ERROR "consumer(${MODE}): built executable not found under ${CONSUMER_BINARY_DIR}")
+if(NOT _exe)
+  message(FATAL_ERROR "consumer(${_name}): built executable not found under ${CONSUMER_BINARY_DIR}")
+endif()
+
+message(STATUS "consumer(${_name}): ${_exe}")
+execute_process(COMMAND "${_exe}" RESULT_VARIABLE _rc OUTPUT_VARIABLE _out)
+message("${_out}")
+file(WRITE "${CONSUMER_BINARY_DIR}/output.txt" "${_out}")
+if(NOT _rc EQUAL 0)
+  message(FATAL_ERROR "consumer(${_name}): the program failed (${_rc})")
+endif()
+if(EXPECT_OUTPUT)
+  if(NOT EXISTS "${EXPECT_OUTPUT}")
+    message(FATAL_ERROR "consumer(${_name}): ${EXPECT_OUTPUT} to compare with does not exist")
+  endif()
+  file(READ "${EXPECT_OUTPUT}" _want)
+  if(NOT _out STREQUAL _want)
+    message(FATAL_ERROR "consumer(${_name}): the output differs from ${EXPECT_OUTPUT}:\n${_want}")
+  endif()
+  message(STATUS "consumer(${_name}): the output is the same as ${EXPECT_OUTPUT}")
+endif()

@@ -456,20 +456,21 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
        sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan, scale](const Tensor<T>& g,
                                                                                autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash)";
-        const Tensor<T>& bias = sb.get(name);
-        Tensor<T> qc = dense_rows(sq.get(name)), kc = dense_rows(sk.get(name)), vc = dense_rows(sv.get(name));
+        const Tensor<T>& saved_bias = sb.get(name);
+        Tensor<T> q_dense = dense_rows(sq.get(name)), k_dense = dense_rows(sk.get(name)),
+                  v_dense = dense_rows(sv.get(name));
         Tensor<T> gc = dense_rows(g);
-        const AttnDims& d = plan.d;
-        const bool want_db = bias.defined() && need[3], run = o.numel() > 0 && d.M > 0 && d.D > 0;
+        const AttnDims& dims = plan.d;
+        const bool want_db = saved_bias.defined() && need[3], run = o.numel() > 0 && dims.M > 0 && dims.D > 0;
         auto grad = [run](const Shape& s) { return run ? empty<T>(s) : zeros<T>(s); };  // the kernel writes all
-        Tensor<T> dq = grad(qc.shape()), dk = grad(kc.shape()), dv = grad(vc.shape()), db;
+        Tensor<T> dq = grad(q_dense.shape()), dk = grad(k_dense.shape()), dv = grad(v_dense.shape()), db;
         if (run) {
-          FlashArgs<T> a = flash_args<T>(plan, scale, head_view<const T>(qc), head_view<const T>(kc),
-                                         head_view<const T>(vc), bias);
+          FlashArgs<T> args = flash_args<T>(plan, scale, head_view<const T>(q_dense), head_view<const T>(k_dense),
+                                            head_view<const T>(v_dense), saved_bias);
           FlashGradViews<T> gv{head_view<T>(dq), head_view<T>(dk), head_view<T>(dv)};
-          db = flash_backward(a, bias, head_view<const T>(o), head_view<const T>(gc), lse, gv, want_db);
+          db = flash_backward(args, saved_bias, head_view<const T>(o), head_view<const T>(gc), lse, gv, want_db);
         } else if (want_db) {
-          db = zeros<T>(bias.shape());
+          db = zeros<T>(saved_bias.shape());
         }
         return autograd::Grads<T>{need[0] ? dq : Tensor<T>(), need[1] ? dk : Tensor<T>(), need[2] ? dv : Tensor<T>(),
                                   db};
@@ -496,18 +497,20 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
       [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan,
        scale](const Tensor<T>& g, autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash, packed)";
-        const Tensor<T>& bias = sb.get(name);
-        Tensor<T> x = dense_rows(sx.get(name)), gc = dense_rows(g);
-        const AttnDims& d = plan.d;
-        const bool want_db = bias.defined() && need[1], run = o.numel() > 0 && d.D > 0;
-        Tensor<T> dx = run ? empty<T>(x.shape()) : zeros<T>(x.shape()), db;  // the kernel writes all of it
+        const Tensor<T>& saved_bias = sb.get(name);
+        Tensor<T> qkv_dense = dense_rows(sx.get(name)), gc = dense_rows(g);
+        const AttnDims& dims = plan.d;
+        const bool want_db = saved_bias.defined() && need[1], run = o.numel() > 0 && dims.D > 0;
+        // The kernel writes all of dx.
+        Tensor<T> dx = run ? empty<T>(qkv_dense.shape()) : zeros<T>(qkv_dense.shape()), db;
         if (run) {
-          auto [q, k, v] = packed_qkv_views<const T>(x, d);
-          auto [dq, dk, dv] = packed_qkv_views<T>(dx, d);
-          db = flash_backward(flash_args<T>(plan, scale, q, k, v, bias), bias, packed_head_view<const T>(o, 0, d.D),
-                              packed_head_view<const T>(gc, 0, d.D), lse, FlashGradViews<T>{dq, dk, dv}, want_db);
+          auto [qh, kh, vh] = packed_qkv_views<const T>(qkv_dense, dims);
+          auto [dq, dk, dv] = packed_qkv_views<T>(dx, dims);
+          db = flash_backward(flash_args<T>(plan, scale, qh, kh, vh, saved_bias), saved_bias,
+                              packed_head_view<const T>(o, 0, dims.D), packed_head_view<const T>(gc, 0, dims.D), lse,
+                              FlashGradViews<T>{dq, dk, dv}, want_db);
         } else if (want_db) {
-          db = zeros<T>(bias.shape());
+          db = zeros<T>(saved_bias.shape());
         }
         return autograd::Grads<T>{need[0] ? dx : Tensor<T>(), db};
       },

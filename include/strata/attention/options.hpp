@@ -34,20 +34,23 @@ inline const char* attention_impl_name(AttentionImpl i) {
 // whether query group gq may read key group gk. Block-causal video masks and
 // the world-action model's token-type mask are both of this form.
 struct GroupMask {
-  std::vector<int64_t> query_group_sizes;  // sums to N
-  std::vector<int64_t> key_group_sizes;    // sums to M
-  Tensor<bool> allowed;                    // [Gq, Gk]
+  std::vector<int64_t> query_group_sizes{};  // sums to N
+  std::vector<int64_t> key_group_sizes{};    // sums to M
+  Tensor<bool> allowed{};                    // [Gq, Gk]
 };
 
 // Every mask given is combined with AND: a key is read only if each of them allows it.
+// Every member has an initializer (`{}` at least), here and in the other option
+// structs, so that a designated initializer naming only some of them compiles
+// without -Wmissing-field-initializers (-Wextra) in g++.
 template <class T>
 struct AttentionOptions {
-  bool causal = false;           // bottom-right aligned: query i reads key j iff j <= i + M - N
-  std::optional<double> scale;   // default 1/sqrt(D)
-  Tensor<T> bias;                // additive, broadcastable to [B,H,N,M], added after scaling; differentiable
-  Tensor<bool> mask;             // broadcastable to [B,H,N,M]; true = may attend
-  std::vector<int64_t> key_lengths;  // per batch element: keys j >= key_lengths[b] are masked
-  std::optional<GroupMask> group;
+  bool causal = false;                 // bottom-right aligned: query i reads key j iff j <= i + M - N
+  std::optional<double> scale{};       // default 1/sqrt(D)
+  Tensor<T> bias{};                    // additive, broadcastable to [B,H,N,M], added after scaling; differentiable
+  Tensor<bool> mask{};                 // broadcastable to [B,H,N,M]; true = may attend
+  std::vector<int64_t> key_lengths{};  // per batch element: keys j >= key_lengths[b] are masked
+  std::optional<GroupMask> group{};
   AttentionImpl impl = AttentionImpl::automatic;
 };
 

@@ -233,7 +233,7 @@ inline float exp_shift_f32(float* x, int64_t n, float m) {
   alignas(64) float lanes[16];
   _mm512_store_ps(lanes, s);
   float sum = 0;
-  for (float x : lanes) sum += x;
+  for (float lane : lanes) sum += lane;
   return sum;
 }
 

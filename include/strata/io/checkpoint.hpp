@@ -28,7 +28,7 @@ inline constexpr const char* kCheckpointMetaKey = "strata.checkpoint";
 inline constexpr const char* kCheckpointVersionKey = "strata.checkpoint.version";
 
 struct CheckpointData {
-  std::vector<TensorEntry> tensors;  // names are sections: "model.fc.weight", "optim.state.0.0.exp_avg", ...
+  std::vector<TensorEntry> tensors{};  // names are sections: "model.fc.weight", "optim.state.0.0.exp_avg", ...
   nlohmann::json meta = nlohmann::json::object();
 
   template <Element T>

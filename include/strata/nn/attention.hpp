@@ -49,7 +49,7 @@ struct AttentionConfig {
   int64_t out_dim = 0;       // width of the output; 0 means dim
   bool qkv_bias = true;
   bool proj_bias = true;
-  std::optional<NormKind> qk_norm;  // none by default
+  std::optional<NormKind> qk_norm{};  // none by default
   double qk_norm_eps = 1e-6;
 };
 

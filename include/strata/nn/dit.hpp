@@ -38,7 +38,7 @@ struct DiTConfig {
   int64_t head_dim = 0;      // 0 means dim / num_heads
   double mlp_ratio = 4.0;
   MLPActivation mlp = MLPActivation::gelu_tanh;  // as DiT
-  std::optional<NormKind> qk_norm;
+  std::optional<NormKind> qk_norm{};
 };
 
 template <class T = float>

@@ -19,7 +19,7 @@ struct TransformerConfig {
   MLPActivation mlp = MLPActivation::gelu;
   NormKind norm = NormKind::layer_norm;
   double norm_eps = 1e-5;
-  std::optional<NormKind> qk_norm;
+  std::optional<NormKind> qk_norm{};
   bool bias = true;  // of every Linear
 };
 

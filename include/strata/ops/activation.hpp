@@ -13,7 +13,7 @@ namespace strata {
 template <class T>
 Tensor<T> relu(const Tensor<T>& x) {
   return detail::unary("relu", x, [](T v) { return v > T(0) ? v : T(0); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) { return mul(g, gt(x, T(0)).template to<T>()); });
+                       [](const Tensor<T>& g, const Tensor<T>& xs) { return mul(g, gt(xs, T(0)).template to<T>()); });
 }
 
 enum class GeluApprox { none, tanh };
@@ -89,31 +89,31 @@ Tensor<T> gelu(const Tensor<T>& x, GeluApprox approx = GeluApprox::none) {
     profiler::Scope scope("gelu");
     return autograd::record<T>("gelu", detail::gelu_kernel(x), {x},
                                [sx = autograd::SavedTensor<T>(x)](const Tensor<T>& g, autograd::Needs) {
-                                 const Tensor<T>& x = sx.get("gelu");
+                                 const Tensor<T>& xs = sx.get("gelu");
                                  // Grad mode is on here only under create_graph: then
                                  // the gradient must be differentiable again.
-                                 if (!is_grad_enabled()) return autograd::Grads<T>{detail::gelu_backward_kernel(x, g)};
-                                 Tensor<T> cdf = (erf(x * T(detail::kInvSqrt2)) + T(1)) * T(0.5);
-                                 Tensor<T> pdf = exp(x * x * T(-0.5)) * T(detail::kInvSqrt2Pi);
-                                 return autograd::Grads<T>{g * (cdf + x * pdf)};
+                                 if (!is_grad_enabled()) return autograd::Grads<T>{detail::gelu_backward_kernel(xs, g)};
+                                 Tensor<T> cdf = (erf(xs * T(detail::kInvSqrt2)) + T(1)) * T(0.5);
+                                 Tensor<T> pdf = exp(xs * xs * T(-0.5)) * T(detail::kInvSqrt2Pi);
+                                 return autograd::Grads<T>{g * (cdf + xs * pdf)};
                                });
   }
   return detail::unary(
       "gelu_tanh", x,
       [=](T v) { return T(0.5) * v * (T(1) + std::tanh(kSqrt2OverPi * (v + kC * v * v * v))); },
-      [=](const Tensor<T>& g, const Tensor<T>& x) {
-        Tensor<T> t = tanh((x + x * x * x * kC) * kSqrt2OverPi);
-        Tensor<T> du = (x * x * (T(3) * kC) + T(1)) * kSqrt2OverPi;
-        return g * ((t + T(1)) * T(0.5) + x * T(0.5) * (T(1) - t * t) * du);
+      [=](const Tensor<T>& g, const Tensor<T>& xs) {
+        Tensor<T> t = tanh((xs + xs * xs * xs * kC) * kSqrt2OverPi);
+        Tensor<T> du = (xs * xs * (T(3) * kC) + T(1)) * kSqrt2OverPi;
+        return g * ((t + T(1)) * T(0.5) + xs * T(0.5) * (T(1) - t * t) * du);
       });
 }
 
 template <class T>
 Tensor<T> silu(const Tensor<T>& x) {
   return detail::unary("silu", x, [](T v) { return v / (T(1) + std::exp(-v)); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) {
-                         Tensor<T> s = sigmoid(x);
-                         return g * s * (x * (T(1) - s) + T(1));
+                       [](const Tensor<T>& g, const Tensor<T>& xs) {
+                         Tensor<T> s = sigmoid(xs);
+                         return g * s * (xs * (T(1) - s) + T(1));
                        });
 }
 
@@ -124,9 +124,9 @@ Tensor<T> softplus(const Tensor<T>& x, Scalar<T> beta = T(1), Scalar<T> threshol
   return detail::unary(
       "softplus", x,
       [=](T v) { return v * beta > threshold ? v : std::log1p(std::exp(v * beta)) / beta; },
-      [=](const Tensor<T>& g, const Tensor<T>& x) {
+      [=](const Tensor<T>& g, const Tensor<T>& xs) {
         // Slope 1 where the forward is linear, as PyTorch's backward.
-        Tensor<T> bx = x * beta;
+        Tensor<T> bx = xs * beta;
         return g * where(gt(bx, threshold), detail::scalar_tensor(T(1)), sigmoid(bx));
       });
 }

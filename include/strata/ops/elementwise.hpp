@@ -2,6 +2,9 @@
 // Elementwise arithmetic and math with NumPy broadcasting. Each op: a shape
 // comment, the forward kernel, and the backward rule beside it. Backward rules
 // use differentiable ops, so they can be differentiated again (double backward).
+// A backward rule names the inputs it saved xs, as, bs (s for saved), apart
+// from the op's own parameters x, a, b: a user's -Wshadow build compiles every
+// rule.
 #include <cmath>
 #include <type_traits>
 
@@ -64,10 +67,10 @@ Tensor<T> mul(const Tensor<T>& a, const Tensor<T>& b) {
   return autograd::record<T>("mul", out, {a, b},
                              [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b)](
                                  const Tensor<T>& g, autograd::Needs n) {
-                               const Tensor<T>& a = sa.get("mul");
-                               const Tensor<T>& b = sb.get("mul");
-                               return autograd::Grads<T>{n[0] ? sum_to(mul(g, b), a.shape()) : Tensor<T>(),
-                                                         n[1] ? sum_to(mul(g, a), b.shape()) : Tensor<T>()};
+                               const Tensor<T>& as = sa.get("mul");
+                               const Tensor<T>& bs = sb.get("mul");
+                               return autograd::Grads<T>{n[0] ? sum_to(mul(g, bs), as.shape()) : Tensor<T>(),
+                                                         n[1] ? sum_to(mul(g, as), bs.shape()) : Tensor<T>()};
                              });
 }
 
@@ -78,11 +81,11 @@ Tensor<T> div(const Tensor<T>& a, const Tensor<T>& b) {
   return autograd::record<T>("div", out, {a, b},
                              [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b)](
                                  const Tensor<T>& g, autograd::Needs n) {
-                               const Tensor<T>& a = sa.get("div");
-                               const Tensor<T>& b = sb.get("div");
+                               const Tensor<T>& as = sa.get("div");
+                               const Tensor<T>& bs = sb.get("div");
                                return autograd::Grads<T>{
-                                   n[0] ? sum_to(div(g, b), a.shape()) : Tensor<T>(),
-                                   n[1] ? sum_to(neg(div(mul(g, a), mul(b, b))), b.shape()) : Tensor<T>()};
+                                   n[0] ? sum_to(div(g, bs), as.shape()) : Tensor<T>(),
+                                   n[1] ? sum_to(neg(div(mul(g, as), mul(bs, bs))), bs.shape()) : Tensor<T>()};
                              });
 }
 
@@ -94,11 +97,11 @@ Tensor<T> maximum(const Tensor<T>& a, const Tensor<T>& b) {
   return autograd::record<T>("maximum", out, {a, b},
                              [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b)](
                                  const Tensor<T>& g, autograd::Needs n) {
-                               const Tensor<T>& a = sa.get("maximum");
-                               const Tensor<T>& b = sb.get("maximum");
-                               Tensor<T> wa = detail::zip<T>(a, b, [](T x, T y) { return T(x > y ? 1 : x == y ? 0.5 : 0); }, "maximum");
-                               return autograd::Grads<T>{n[0] ? sum_to(mul(g, wa), a.shape()) : Tensor<T>(),
-                                                         n[1] ? sum_to(mul(g, sub(detail::scalar_tensor(T(1)), wa)), b.shape()) : Tensor<T>()};
+                               const Tensor<T>& as = sa.get("maximum");
+                               const Tensor<T>& bs = sb.get("maximum");
+                               Tensor<T> wa = detail::zip<T>(as, bs, [](T x, T y) { return T(x > y ? 1 : x == y ? 0.5 : 0); }, "maximum");
+                               return autograd::Grads<T>{n[0] ? sum_to(mul(g, wa), as.shape()) : Tensor<T>(),
+                                                         n[1] ? sum_to(mul(g, sub(detail::scalar_tensor(T(1)), wa)), bs.shape()) : Tensor<T>()};
                              });
 }
 
@@ -115,12 +118,12 @@ Tensor<T> pow(const Tensor<T>& x, const Tensor<T>& y) {
   return autograd::record<T>("pow", out, {x, y},
                              [sx = autograd::SavedTensor<T>(x), sy = autograd::SavedTensor<T>(y)](
                                  const Tensor<T>& g, autograd::Needs n) {
-                               const Tensor<T>& x = sx.get("pow");
-                               const Tensor<T>& y = sy.get("pow");
+                               const Tensor<T>& xs = sx.get("pow");
+                               const Tensor<T>& ys = sy.get("pow");
                                Tensor<T> one = detail::scalar_tensor(T(1));
                                return autograd::Grads<T>{
-                                   n[0] ? sum_to(mul(g, mul(y, pow(x, sub(y, one)))), x.shape()) : Tensor<T>(),
-                                   n[1] ? sum_to(mul(g, mul(pow(x, y), log(x))), y.shape()) : Tensor<T>()};
+                                   n[0] ? sum_to(mul(g, mul(ys, pow(xs, sub(ys, one)))), xs.shape()) : Tensor<T>(),
+                                   n[1] ? sum_to(mul(g, mul(pow(xs, ys), log(xs))), ys.shape()) : Tensor<T>()};
                              });
 }
 
@@ -136,32 +139,32 @@ Tensor<T> neg(const Tensor<T>& x) {
 template <class T>
 Tensor<T> exp(const Tensor<T>& x) {
   return detail::unary("exp", x, [](T v) { return std::exp(v); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) { return mul(g, exp(x)); });
+                       [](const Tensor<T>& g, const Tensor<T>& xs) { return mul(g, exp(xs)); });
 }
 
 template <class T>
 Tensor<T> log(const Tensor<T>& x) {
   return detail::unary("log", x, [](T v) { return std::log(v); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) { return div(g, x); });
+                       [](const Tensor<T>& g, const Tensor<T>& xs) { return div(g, xs); });
 }
 
 template <class T>
 Tensor<T> log1p(const Tensor<T>& x) {
   return detail::unary("log1p", x, [](T v) { return std::log1p(v); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) { return div(g, add(x, detail::scalar_tensor(T(1)))); });
+                       [](const Tensor<T>& g, const Tensor<T>& xs) { return div(g, add(xs, detail::scalar_tensor(T(1)))); });
 }
 
 template <class T>
 Tensor<T> sqrt(const Tensor<T>& x) {
-  return detail::unary("sqrt", x, [](T v) { return std::sqrt(v); }, [](const Tensor<T>& g, const Tensor<T>& x) {
-    return mul(g, mul(rsqrt(x), detail::scalar_tensor(T(0.5))));
+  return detail::unary("sqrt", x, [](T v) { return std::sqrt(v); }, [](const Tensor<T>& g, const Tensor<T>& xs) {
+    return mul(g, mul(rsqrt(xs), detail::scalar_tensor(T(0.5))));
   });
 }
 
 template <class T>
 Tensor<T> rsqrt(const Tensor<T>& x) {
-  return detail::unary("rsqrt", x, [](T v) { return T(1) / std::sqrt(v); }, [](const Tensor<T>& g, const Tensor<T>& x) {
-    return mul(g, mul(div(rsqrt(x), x), detail::scalar_tensor(T(-0.5))));
+  return detail::unary("rsqrt", x, [](T v) { return T(1) / std::sqrt(v); }, [](const Tensor<T>& g, const Tensor<T>& xs) {
+    return mul(g, mul(div(rsqrt(xs), xs), detail::scalar_tensor(T(-0.5))));
   });
 }
 
@@ -174,13 +177,13 @@ Tensor<T> sign(const Tensor<T>& x) {
 template <class T>
 Tensor<T> abs(const Tensor<T>& x) {
   return detail::unary("abs", x, [](T v) { return std::abs(v); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) { return mul(g, sign(x)); });
+                       [](const Tensor<T>& g, const Tensor<T>& xs) { return mul(g, sign(xs)); });
 }
 
 template <class T>
 Tensor<T> tanh(const Tensor<T>& x) {
-  return detail::unary("tanh", x, [](T v) { return std::tanh(v); }, [](const Tensor<T>& g, const Tensor<T>& x) {
-    Tensor<T> t = tanh(x);
+  return detail::unary("tanh", x, [](T v) { return std::tanh(v); }, [](const Tensor<T>& g, const Tensor<T>& xs) {
+    Tensor<T> t = tanh(xs);
     return mul(g, sub(detail::scalar_tensor(T(1)), mul(t, t)));
   });
 }
@@ -188,16 +191,16 @@ Tensor<T> tanh(const Tensor<T>& x) {
 template <class T>
 Tensor<T> sigmoid(const Tensor<T>& x) {
   return detail::unary("sigmoid", x, [](T v) { return T(1) / (T(1) + std::exp(-v)); },
-                       [](const Tensor<T>& g, const Tensor<T>& x) {
-                         Tensor<T> s = sigmoid(x);
+                       [](const Tensor<T>& g, const Tensor<T>& xs) {
+                         Tensor<T> s = sigmoid(xs);
                          return mul(g, mul(s, sub(detail::scalar_tensor(T(1)), s)));
                        });
 }
 
 template <class T>
 Tensor<T> erf(const Tensor<T>& x) {
-  return detail::unary("erf", x, [](T v) { return std::erf(v); }, [](const Tensor<T>& g, const Tensor<T>& x) {
-    return mul(g, mul(exp(neg(mul(x, x))), detail::scalar_tensor(T(1.1283791670955126))));  // 2/sqrt(pi)
+  return detail::unary("erf", x, [](T v) { return std::erf(v); }, [](const Tensor<T>& g, const Tensor<T>& xs) {
+    return mul(g, mul(exp(neg(mul(xs, xs))), detail::scalar_tensor(T(1.1283791670955126))));  // 2/sqrt(pi)
   });
 }
 
@@ -205,8 +208,8 @@ Tensor<T> erf(const Tensor<T>& x) {
 template <class T>
 Tensor<T> pow(const Tensor<T>& x, Scalar<T> p) {
   return detail::unary("pow", x, [p](T v) { return static_cast<T>(std::pow(v, p)); },
-                       [p](const Tensor<T>& g, const Tensor<T>& x) {
-                         return mul(g, mul(pow(x, p - T(1)), detail::scalar_tensor(p)));
+                       [p](const Tensor<T>& g, const Tensor<T>& xs) {
+                         return mul(g, mul(pow(xs, p - T(1)), detail::scalar_tensor(p)));
                        });
 }
 
@@ -215,8 +218,8 @@ template <class T>
 Tensor<T> clamp(const Tensor<T>& x, Scalar<T> lo, Scalar<T> hi) {
   check<ValueError>(!(lo > hi), "clamp: lower bound ", lo, " is above upper bound ", hi);
   return detail::unary("clamp", x, [lo, hi](T v) { return v < lo ? lo : v > hi ? hi : v; },
-                       [lo, hi](const Tensor<T>& g, const Tensor<T>& x) {
-                         return mul(g, detail::map<T>(x, [lo, hi](T v) { return T(v >= lo && v <= hi); }));
+                       [lo, hi](const Tensor<T>& g, const Tensor<T>& xs) {
+                         return mul(g, detail::map<T>(xs, [lo, hi](T v) { return T(v >= lo && v <= hi); }));
                        });
 }
 

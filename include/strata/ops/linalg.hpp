@@ -103,11 +103,11 @@ Tensor<T> matmul_nd(const Tensor<T>& a, const Tensor<T>& b) {
   return autograd::record<T>("matmul", out, {a, b},
                              [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b)](
                                  const Tensor<T>& g, autograd::Needs need) {
-                               const Tensor<T>& a = sa.get("matmul");
-                               const Tensor<T>& b = sb.get("matmul");
+                               const Tensor<T>& as = sa.get("matmul");
+                               const Tensor<T>& bs = sb.get("matmul");
                                Tensor<T> ga, gb;
-                               if (need[0]) ga = sum_to(matmul_nd(g, b.transpose(-1, -2)), a.shape());
-                               if (need[1]) gb = sum_to(matmul_nd(a.transpose(-1, -2), g), b.shape());
+                               if (need[0]) ga = sum_to(matmul_nd(g, bs.transpose(-1, -2)), as.shape());
+                               if (need[1]) gb = sum_to(matmul_nd(as.transpose(-1, -2), g), bs.shape());
                                return autograd::Grads<T>{ga, gb};
                              });
 }
@@ -212,18 +212,18 @@ Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Te
       "linear", y, {x, w, b},
       [sx = autograd::SavedTensor<T>(x), sw = autograd::SavedTensor<T>(w), rows, in, out](const Tensor<T>& g,
                                                                                           autograd::Needs need) {
-        const Tensor<T>& x = sx.get("linear");
-        const Tensor<T>& w = sw.get("linear");
+        const Tensor<T>& xs = sx.get("linear");
+        const Tensor<T>& ws = sw.get("linear");
         auto as_matrix = [](const Tensor<T>& t, int64_t r, int64_t c) {
           return t.ndim() == 2 ? t : t.reshape({r, c});
         };
         Tensor<T> g2 = as_matrix(g, rows, out);
         autograd::Grads<T> grads(3);
         if (need[0]) {
-          grads[0] = detail::matmul_nd(g2, w);
-          if (x.ndim() != 2) grads[0] = grads[0].reshape(x.shape().vec());
+          grads[0] = detail::matmul_nd(g2, ws);
+          if (xs.ndim() != 2) grads[0] = grads[0].reshape(xs.shape().vec());
         }
-        if (need[1]) grads[1] = detail::matmul_nd(g2.t(), as_matrix(x, rows, in));
+        if (need[1]) grads[1] = detail::matmul_nd(g2.t(), as_matrix(xs, rows, in));
         if (need[2]) grads[2] = sum(g2, 0);
         return grads;
       });

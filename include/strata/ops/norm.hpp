@@ -182,16 +182,16 @@ Tensor<T> fused_norm(const char* name, const Tensor<T>& x_in, const Shape& norma
       name, y, {x_in, weight, bias},
       [sx = SavedTensor<T>(x_in), sw = SavedTensor<T>(weight), sb = SavedTensor<T>(bias), mu, rstd, s, axes, eps,
        name](const Tensor<T>& g, Needs need) {
-        const Tensor<T>& x = sx.get(name);
-        const Tensor<T>& w = sw.get(name);
-        const Tensor<T>& b = sb.get(name);
+        const Tensor<T>& xs = sx.get(name);
+        const Tensor<T>& ws = sw.get(name);
+        const Tensor<T>& bs = sb.get(name);
         // Grad mode is on here only under create_graph.
-        if (is_grad_enabled()) return norm_backward_composite(Rms, g, x, w, b, axes, eps, need);
-        Tensor<T> gc = contiguous_data(g), xc = contiguous_data(x), wc = contiguous_data(w);
+        if (is_grad_enabled()) return norm_backward_composite(Rms, g, xs, ws, bs, axes, eps, need);
+        Tensor<T> gc = contiguous_data(g), xc = contiguous_data(xs), wc = contiguous_data(ws);
         Grads<T> out(3);
-        if (need[0]) out[0] = Tensor<T>(x.shape());
-        if (need[1] && w.defined()) out[1] = Tensor<T>(w.shape());
-        if (need[2] && b.defined()) out[2] = Tensor<T>(b.shape());
+        if (need[0]) out[0] = Tensor<T>(xs.shape());
+        if (need[1] && ws.defined()) out[1] = Tensor<T>(ws.shape());
+        if (need[2] && bs.defined()) out[2] = Tensor<T>(bs.shape());
         auto ptr = [](const Tensor<T>& t) { return t.defined() ? t.data() : nullptr; };
         norm_backward_rows<Rms>(s, gc.data(), xc.data(), mu.data(), rstd.data(), ptr(wc), ptr(out[0]), ptr(out[1]),
                                 ptr(out[2]));

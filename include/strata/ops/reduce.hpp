@@ -52,10 +52,10 @@ Tensor<T> extreme(const Tensor<T>& x, const Axes& axes, bool keepdim, const char
   return autograd::record<T>(name, out, {x},
                              [sx = autograd::SavedTensor<T>(x), out = out.detach(), kept, mask, name](
                                  const Tensor<T>& g, autograd::Needs) {
-                               const Tensor<T>& x = sx.get(name);
-                               Tensor<T> hit = eq(x, unreduce(out, kept, x.shape())).template to<T>();
+                               const Tensor<T>& xs = sx.get(name);
+                               Tensor<T> hit = eq(xs, unreduce(out, kept, xs.shape())).template to<T>();
                                Tensor<T> count = reduce(hit, mask, true, SumReducer<T>{});
-                               return autograd::Grads<T>{mul(unreduce(g, kept, x.shape()), div(hit, count))};
+                               return autograd::Grads<T>{mul(unreduce(g, kept, xs.shape()), div(hit, count))};
                              });
 }
 }  // namespace detail

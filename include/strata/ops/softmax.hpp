@@ -89,8 +89,8 @@ Tensor<T> softmax(const Tensor<T>& x, int64_t axis) {
   int a = wrap_axis(axis, x.ndim(), "softmax");
   Tensor<T> out = detail::softmax_kernel<T, false>(x, a);
   return autograd::record<T>("softmax", out, {x}, [sx = autograd::SavedTensor<T>(x), a](const Tensor<T>& g, autograd::Needs) {
-    const Tensor<T>& x = sx.get("softmax");
-    Tensor<T> y = softmax(x, a);
+    const Tensor<T>& xs = sx.get("softmax");
+    Tensor<T> y = softmax(xs, a);
     return autograd::Grads<T>{mul(y, sub(g, sum(mul(g, y), a, true)))};
   });
 }
@@ -103,8 +103,8 @@ Tensor<T> log_softmax(const Tensor<T>& x, int64_t axis) {
   Tensor<T> out = detail::softmax_kernel<T, true>(x, a);
   return autograd::record<T>("log_softmax", out, {x},
                              [sx = autograd::SavedTensor<T>(x), a](const Tensor<T>& g, autograd::Needs) {
-                               const Tensor<T>& x = sx.get("log_softmax");
-                               return autograd::Grads<T>{sub(g, mul(softmax(x, a), sum(g, a, true)))};
+                               const Tensor<T>& xs = sx.get("log_softmax");
+                               return autograd::Grads<T>{sub(g, mul(softmax(xs, a), sum(g, a, true)))};
                              });
 }
 
