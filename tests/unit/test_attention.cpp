@@ -428,3 +428,30 @@ TEST(Attention, KVCacheDecodeMatchesFullSequence) {
   c.append(0, zeros<float>(Shape{1, 1, 1, 4}), zeros<float>(Shape{1, 1, 1, 4}));
   EXPECT_THROW(c.append(0, zeros<float>(Shape{1, 2, 1, 4}), zeros<float>(Shape{1, 2, 1, 4})), ShapeError);
 }
+
+// The flash backward reads the forward's output; writing that output in place
+// before backward (under NoGradGuard, where autograd does not refuse the
+// write) would silently change the gradients. It is caught, as a saved input is.
+TEST(Attention, FlashBackwardCatchesAnInPlaceWriteToItsOutput) {
+  Generator gen(23);
+  const int64_t H = 2, N = 32, D = 16;
+  Tensor<float> q = randn<float>(Shape{1, H, N, D}, gen).requires_grad_();
+  Tensor<float> qkv = randn<float>(Shape{1, N, 3 * H * D}, gen).requires_grad_();
+  AttentionOptions<float> o;
+  o.impl = AttentionImpl::flash;
+  Tensor<float> out = scaled_dot_product_attention(q, q, q, o);
+  Tensor<float> packed = scaled_dot_product_attention_packed(qkv, H, H, o);
+  {
+    NoGradGuard no_grad;
+    out.mul_(2.0f);
+    packed.mul_(2.0f);
+  }
+  for (Tensor<float>* t : {&out, &packed}) {
+    try {
+      sum(*t).backward();
+      ADD_FAILURE() << "an in-place write to the attention output went unnoticed";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("modified in place"), std::string::npos) << e.what();
+    }
+  }
+}

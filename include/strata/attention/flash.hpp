@@ -454,10 +454,11 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
   return autograd::record<T>(
       "scaled_dot_product_attention(flash)", out, {q, k, v, bias},
       [sq = autograd::SavedTensor<T>(q), sk = autograd::SavedTensor<T>(k), sv = autograd::SavedTensor<T>(v),
-       sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan, scale](const Tensor<T>& g,
-                                                                               autograd::Needs need) {
+       sb = autograd::SavedTensor<T>(bias), so = autograd::SavedTensor<T>(out.detach()), lse, plan,
+       scale](const Tensor<T>& g, autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash)";
         const Tensor<T>& saved_bias = sb.get(name);
+        const Tensor<T>& o = so.get(name);  // the output, which its backward reads: an in-place write to it is caught
         Tensor<T> q_dense = dense_rows(sq.get(name)), k_dense = dense_rows(sk.get(name)),
                   v_dense = dense_rows(sv.get(name));
         Tensor<T> gc = dense_rows(g);
@@ -495,10 +496,11 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
   Tensor<T> bias = opt.bias;
   return autograd::record<T>(
       "scaled_dot_product_attention(flash, packed)", out, {qkv, bias},
-      [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias), o = out.detach(), lse, plan,
-       scale](const Tensor<T>& g, autograd::Needs need) {
+      [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias),
+       so = autograd::SavedTensor<T>(out.detach()), lse, plan, scale](const Tensor<T>& g, autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash, packed)";
         const Tensor<T>& saved_bias = sb.get(name);
+        const Tensor<T>& o = so.get(name);  // the output, which its backward reads: an in-place write to it is caught
         Tensor<T> qkv_dense = dense_rows(sx.get(name)), gc = dense_rows(g);
         const AttnDims& dims = plan.d;
         const bool want_db = saved_bias.defined() && need[1], run = o.numel() > 0 && dims.D > 0;

@@ -51,10 +51,11 @@ Tensor<T> extreme(const Tensor<T>& x, const Axes& axes, bool keepdim, const char
   Shape kept = plan_reduce(x, mask, true).kept_shape;
   // The gradient goes to the extreme elements, split evenly between ties.
   return autograd::record<T>(name, out, {x},
-                             [sx = autograd::SavedTensor<T>(x), out = out.detach(), kept, mask, name](
-                                 const Tensor<T>& g, autograd::Needs) {
+                             [sx = autograd::SavedTensor<T>(x), so = autograd::SavedTensor<T>(out.detach()), kept,
+                              mask, name](const Tensor<T>& g, autograd::Needs) {
                                const Tensor<T>& xs = sx.get(name);
-                               Tensor<T> hit = eq(xs, unreduce(out, kept, xs.shape())).template to<T>();
+                               const Tensor<T>& outs = so.get(name);  // read by the backward: in-place writes are caught
+                               Tensor<T> hit = eq(xs, unreduce(outs, kept, xs.shape())).template to<T>();
                                Tensor<T> count = reduce(hit, mask, true, SumReducer<T>{});
                                return autograd::Grads<T>{mul(unreduce(g, kept, xs.shape()), div(hit, count))};
                              });
