@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
+
+#include "train_test_helpers.hpp"
 #include <thread>
 
 using namespace strata;
@@ -34,16 +36,7 @@ fs::path fresh_dir(const std::string& name) {
   return d;
 }
 
-struct Net : nn::Module<float> {
-  std::shared_ptr<nn::Linear<float>> fc1, fc2;
-  explicit Net(Generator& g) {
-    fc1 = register_module("fc1", std::make_shared<nn::Linear<float>>(4, 16, g));
-    fc2 = register_module("fc2", std::make_shared<nn::Linear<float>>(16, 1, g));
-  }
-  Tensor<float> forward(const Tensor<float>& x, Generator& g) const {
-    return fc2->forward(dropout(gelu(fc1->forward(x)), 0.2, is_training(), g));
-  }
-};
+using Net = train_test::DropoutNet;
 
 // A whole training run; trains from wherever `resume` puts it up to `stop`
 // steps, checkpointing at `save_at` (if >= 0). Returns the parameters' bytes.

@@ -14,6 +14,8 @@
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
 
+#include "train_test_helpers.hpp"
+
 using namespace strata;
 namespace fs = std::filesystem;
 
@@ -25,16 +27,7 @@ fs::path fresh_dir(const std::string& name) {
   return d;
 }
 
-struct Net : nn::Module<float> {
-  std::shared_ptr<nn::Linear<float>> fc1, fc2;
-  explicit Net(Generator& g) {
-    fc1 = register_module("fc1", std::make_shared<nn::Linear<float>>(4, 16, g));
-    fc2 = register_module("fc2", std::make_shared<nn::Linear<float>>(16, 1, g));
-  }
-  Tensor<float> forward(const Tensor<float>& x, Generator& g) const {
-    return fc2->forward(dropout(gelu(fc1->forward(x)), 0.2, is_training(), g));
-  }
-};
+using Net = train_test::DropoutNet;
 
 struct Outcome {
   train::LoopResult result;
