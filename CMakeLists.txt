@@ -138,7 +138,9 @@ if(STRATA_PRECOMPILED_LIBRARY)
   add_library(strata_precompiled STATIC src/precompiled/float.cpp src/precompiled/double.cpp)
   add_library(strata::precompiled ALIAS strata_precompiled)
   set_target_properties(strata_precompiled PROPERTIES EXPORT_NAME precompiled POSITION_INDEPENDENT_CODE ON)
-  target_link_libraries(strata_precompiled PUBLIC strata PRIVATE strata_dev)
+  # strata_dev (warnings, -march, sanitizers) is strata's own build setting,
+  # left out of the installed target.
+  target_link_libraries(strata_precompiled PUBLIC strata PRIVATE $<BUILD_INTERFACE:strata_dev>)
   target_compile_definitions(strata_precompiled INTERFACE STRATA_PRECOMPILED=1)
   if(NOT STRATA_PORTABLE AND STRATA_HAVE_MARCH_NATIVE)
     target_compile_options(strata_precompiled INTERFACE -march=native)
@@ -172,7 +174,14 @@ if(STRATA_INSTALL)
 
   # One export set per component, so the core package never references a
   # dependency the consumer did not ask for.
-  foreach(_comp IN LISTS STRATA_COMPONENTS)
+  # strata::precompiled installs as a component too: a static library built for
+  # this machine's instruction set (a consumer built for another one fails to
+  # link, naming the set: precompiled/isa_tag.hpp).
+  set(_strata_installed_components ${STRATA_COMPONENTS})
+  if(TARGET strata_precompiled)
+    list(APPEND _strata_installed_components precompiled)
+  endif()
+  foreach(_comp IN LISTS _strata_installed_components)
     install(TARGETS strata_${_comp} EXPORT strata_${_comp}Targets)
     install(EXPORT strata_${_comp}Targets NAMESPACE strata::
             FILE strata_${_comp}Targets.cmake DESTINATION ${STRATA_INSTALL_CMAKEDIR})

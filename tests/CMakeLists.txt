@@ -14,11 +14,28 @@ add_custom_target(strata_simd_tests)
 
 # strata_add_test(<name> [LABELS <label>...] SOURCES <file>... [LIBRARIES <target>...])
 #
-# Sources are relative to this directory.  Missing sources are left out with a
+# Sources are relative to this directory. A source written as a+b+c is a unity
+# group: the files compile as one translation unit (with STRATA_TEST_UNITY), so
+# the inline code they share (the GeoLAM models, the nn modules) is compiled
+# once for the group rather than once per file.  Missing sources are left out with a
 # message; if none remain the target is skipped, so configure never fails on a
 # test file that has not been written yet.
 function(strata_add_test name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "LABELS;SOURCES;LIBRARIES")
+  set(_groups "")
+  set(_flat "")
+  foreach(_entry IN LISTS arg_SOURCES)
+    string(REPLACE "+" ";" _members "${_entry}")
+    list(APPEND _flat ${_members})
+    list(LENGTH _members _n)
+    if(_n GREATER 1)
+      list(APPEND _groups "${_entry}")
+    endif()
+  endforeach()
+  set(arg_SOURCES ${_flat})
+  # Listed even when skipped below, so the check for orphaned test files
+  # does not flag a test whose optional dependency is absent.
+  set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES ${_flat})
   # An optional dependency that is absent skips the test target (the tests
   # that need a peer skip cleanly where it is missing).
   foreach(_lib IN LISTS arg_LIBRARIES)
@@ -58,6 +75,20 @@ function(strata_add_test name)
   endif()
 
   add_executable(${name} ${_present})
+  if(STRATA_TEST_UNITY AND _groups)
+    set_target_properties(${name} PROPERTIES UNITY_BUILD ON UNITY_BUILD_MODE GROUP)
+    set(_g 0)
+    foreach(_group IN LISTS _groups)
+      string(REPLACE "+" ";" _members "${_group}")
+      list(FILTER _members INCLUDE REGEX ".+")
+      foreach(_src IN LISTS _members)
+        if(_src IN_LIST _present)
+          set_source_files_properties(${_src} PROPERTIES UNITY_GROUP "${name}_${_g}")
+        endif()
+      endforeach()
+      math(EXPR _g "${_g} + 1")
+    endforeach()
+  endif()
   # Test code is compiled at -O1 (the library's templates are instantiated in
   # every test file, and CI builds them three times on two cores); it still
   # exercises optimized code paths, and -O1 keeps the run times small.
@@ -95,8 +126,12 @@ function(strata_add_test name)
     "    ENVIRONMENT OMP_WAIT_POLICY=PASSIVE)\n"
     "endif()\n")
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${_labels_file}")
-  set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES ${_present})
 endfunction()
+
+# Unity groups cut a cold build's compile time (each GeoLAM test file compiles
+# the models it uses, about 20 s of the same inline code); turn them off to
+# rebuild one edited test file alone.
+option(STRATA_TEST_UNITY "Compile each a+b+c group of test sources as one translation unit" ON)
 
 # LibTorch is a numerical oracle for a few tests, used where it is installed
 # (scripts/test does not install it; scripts/bench does).
@@ -114,42 +149,32 @@ find_package(PNG QUIET)
 
 # name | labels (comma separated) | sources (comma separated) [| libraries (comma separated; "torch" = LibTorch)]
 set(STRATA_TESTS
-  "test_core|unit|unit/test_tensor.cpp,unit/test_allocator.cpp,unit/test_factories.cpp,unit/test_profiler.cpp"
-  "test_autograd|unit|unit/test_autograd.cpp,unit/test_double_backward.cpp"
-  "test_ops|unit,simd|unit/test_ops.cpp,unit/test_vec_math.cpp,unit/test_nn_ops.cpp,unit/test_linear.cpp"
-  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp,unit/test_gradcheck_nn.cpp,unit/test_gradcheck_self.cpp"
+  "test_core|unit|unit/test_tensor.cpp+unit/test_allocator.cpp+unit/test_factories.cpp+unit/test_profiler.cpp"
+  "test_autograd|unit|unit/test_autograd.cpp+unit/test_double_backward.cpp"
+  "test_ops|unit,simd|unit/test_ops.cpp+unit/test_vec_math.cpp+unit/test_nn_ops.cpp+unit/test_linear.cpp"
+  "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp+unit/test_gradcheck_nn.cpp+unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
-  "test_nn_layers|gradcheck|unit/test_nn_layers.cpp,unit/test_nn_blocks.cpp"
+  "test_nn_layers|gradcheck|unit/test_nn_layers.cpp+unit/test_nn_blocks.cpp"
   "test_threads|unit,simd|unit/test_threads.cpp"
-  "test_optim|unit|unit/test_optim.cpp,unit/test_schedule.cpp"
+  "test_optim|unit|unit/test_optim.cpp+unit/test_schedule.cpp"
   "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
   "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
   "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp"
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
-  "test_train|unit|unit/test_train_utils.cpp,unit/test_train_loop.cpp"
+  "test_train|unit|unit/test_train_utils.cpp+unit/test_train_loop.cpp"
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
   "test_attention|unit,simd|unit/test_attention.cpp"
   "test_attention_gradcheck|gradcheck,simd|unit/test_attention_gradcheck.cpp"
   "test_attention_packed|unit,simd|unit/test_attention_packed.cpp"
   "test_gemm|unit,simd|unit/test_gemm.cpp"
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
-  # GeoLAM example code (examples/geolam/, linked as geolam::common)
-  "test_geolam_world|unit|geolam/test_world.cpp,geolam/test_render.cpp|geolam::common"
-  "test_geolam_robot|unit|geolam/test_robot.cpp,geolam/test_dataset.cpp|geolam::common"
-  "test_geolam_teacher|unit|geolam/test_teacher.cpp|geolam::common"
+  # GeoLAM example code (examples/geolam/, linked as geolam::common), in two unity groups
+  "test_geolam|unit|geolam/test_world.cpp+geolam/test_render.cpp+geolam/test_robot.cpp+geolam/test_dataset.cpp+geolam/test_teacher.cpp+geolam/test_gfm.cpp+geolam/test_lam.cpp,geolam/test_wam_data.cpp+geolam/test_frame_autoencoder.cpp+geolam/test_wam_model.cpp+geolam/test_wam_policy.cpp+geolam/test_wam_train_data.cpp+geolam/test_wam_cache.cpp|geolam::common"
   "test_geolam_tokenizer|unit|geolam/test_tokenizer.cpp|geolam::common,strata::sparse"
   "test_geolam_video|unit|geolam/test_video.cpp|geolam::video"
-  "test_geolam_gfm|unit|geolam/test_gfm.cpp|geolam::common"
-  "test_geolam_lam|unit|geolam/test_lam.cpp|geolam::common"
   "test_geolam_probe|unit|geolam/test_probe.cpp|geolam::common,strata::nlopt"
-  "test_geolam_wam_data|unit|geolam/test_wam_data.cpp,geolam/test_frame_autoencoder.cpp|geolam::common"
-  "test_geolam_wam_model|unit|geolam/test_wam_model.cpp|geolam::common"
-  "test_geolam_wam_policy|unit|geolam/test_wam_policy.cpp|geolam::common"
-  "test_geolam_wam_train_data|unit|geolam/test_wam_train_data.cpp|geolam::common"
-  "test_geolam_wam_cache|unit|geolam/test_wam_cache.cpp|geolam::common"
-  # End-to-end LAM training runs (seconds of training each): release build only
-  "test_geolam_lam_train|integration|geolam/test_lam_train.cpp|geolam::common"
-  "test_geolam_wam_train|integration|geolam/test_wam_train.cpp|geolam::common"
+  # End-to-end LAM and WAM training runs (seconds of training each): release build only
+  "test_geolam_train|integration|geolam/test_lam_train.cpp+geolam/test_wam_train.cpp|geolam::common"
 )
 
 # Re-run configure when test files appear or vanish, so a source written after
@@ -184,11 +209,12 @@ endforeach()
 
 # ---------------------------------------------------------------- integration
 # An outside project uses strata (tests/consumer/) the ways a user can: through
-# add_subdirectory, through FetchContent, through an installed package found
-# with find_package, and through add_subdirectory linking strata::precompiled.
+# add_subdirectory, through FetchContent, and through an installed package
+# found with find_package, there linking the installed strata::precompiled.
 # Each builds and runs the consumer, which is compiled with -Werror and strict
-# warnings; none needs anything of this build tree but its configure step (the
-# package test installs its headers and package files, which need no build).
+# warnings. The subdir and FetchContent builds need nothing of this build tree
+# but its configure step; the package test installs it, so it runs after the
+# build (ctest does), which has compiled strata::precompiled.
 set(_strata_consumer_args
   -DSTRATA_SOURCE_DIR=${PROJECT_SOURCE_DIR}
   -DSTRATA_BUILD_DIR=${PROJECT_BINARY_DIR}
@@ -200,40 +226,41 @@ set(_strata_consumer_args
   "-DPREFIX_PATH=${CMAKE_PREFIX_PATH}")
 set(_strata_consumer_script ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
 
+# No build type: neither optimized nor with debug information, the cheapest
+# compile of every public header.
 add_test(NAME consumer_subdir
   COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
-          -DMODE=subdir -DBUILD_TYPE=Debug
+          -DMODE=subdir -DBUILD_TYPE=None
           -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdir
           -P ${_strata_consumer_script})
-# Its output is what the precompiled build must print too.
-set_tests_properties(consumer_subdir PROPERTIES FIXTURES_SETUP strata_consumer_output)
 
 # Release: the optimizer's warnings (g++'s -Wmaybe-uninitialized and kin) only
-# show in an optimized build.
+# show in an optimized build. Header-only, its output is what the precompiled
+# package build must print too.
 add_test(NAME consumer_fetchcontent
   COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
           -DMODE=fetchcontent -DBUILD_TYPE=Release
           -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-fetchcontent
           -P ${_strata_consumer_script})
+set_tests_properties(consumer_fetchcontent PROPERTIES FIXTURES_SETUP strata_consumer_output)
+set(_strata_integration_tests consumer_subdir consumer_fetchcontent)
 
 # Header-only and precompiled give the same program: the same checks pass and
-# the same lines are printed as by consumer_subdir.
-add_test(NAME consumer_precompiled
-  COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
-          -DMODE=subdir -DPRECOMPILED=ON -DBUILD_TYPE=Debug
-          -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-precompiled
-          -DEXPECT_OUTPUT=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdir/output.txt
-          -P ${_strata_consumer_script})
-set_tests_properties(consumer_precompiled PROPERTIES FIXTURES_REQUIRED strata_consumer_output)
-set(_strata_integration_tests consumer_subdir consumer_fetchcontent consumer_precompiled)
-
+# the same lines are printed, bit for bit, as by consumer_fetchcontent.
 if(STRATA_INSTALL)
+  set(_strata_package_args -DMODE=package -DBUILD_TYPE=Release)
+  if(TARGET strata_precompiled)
+    list(APPEND _strata_package_args -DPRECOMPILED=ON
+         -DEXPECT_OUTPUT=${CMAKE_CURRENT_BINARY_DIR}/consumer-fetchcontent/output.txt)
+  endif()
   add_test(NAME consumer_package
-    COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args}
-            -DMODE=package -DBUILD_TYPE=Debug
+    COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args} ${_strata_package_args}
             -DINSTALL_PREFIX=${PROJECT_BINARY_DIR}/consumer-install
             -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-package
             -P ${_strata_consumer_script})
+  if(TARGET strata_precompiled)
+    set_tests_properties(consumer_package PROPERTIES FIXTURES_REQUIRED strata_consumer_output)
+  endif()
   list(APPEND _strata_integration_tests consumer_package)
 endif()
 set_tests_properties(${_strata_integration_tests} PROPERTIES

@@ -2,8 +2,8 @@
 #   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=package      -DCMAKE_PREFIX_PATH=<prefix>
 #   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=subdir       -DSTRATA_SOURCE_DIR=<strata>
 #   cmake -S tests/consumer -B build-consumer -DCONSUMER_MODE=fetchcontent -DSTRATA_SOURCE_DIR=<strata>
-# add -DSTRATA_PRECOMPILED_LIBRARY=ON (subdir, fetchcontent) to build strata::precompiled
-# and link the consumer to it.
+# add -DSTRATA_PRECOMPILED_LIBRARY=ON to link the consumer to strata::precompiled
+# (subdir, fetchcontent: built from source; package: the installed component).
 cmake_minimum_required(VERSION 3.21)
 project(consumer LANGUAGES CXX)
 
@@ -21,11 +21,11 @@ elseif(CONSUMER_MODE STREQUAL "fetchcontent")
   FetchContent_Declare(strata SOURCE_DIR "${STRATA_SOURCE_DIR}")
   FetchContent_MakeAvailable(strata)
 elseif(CONSUMER_MODE STREQUAL "package")
+  set(_components io)
   if(STRATA_PRECOMPILED_LIBRARY)
-    message(FATAL_ERROR "consumer: the installed package has no strata::precompiled; "
-                        "use STRATA_PRECOMPILED_LIBRARY with subdir or fetchcontent")
+    list(APPEND _components precompiled)
   endif()
-  find_package(strata 0.1 CONFIG REQUIRED COMPONENTS io OPTIONAL_COMPONENTS sparse nlopt)
+  find_package(strata 0.1 CONFIG REQUIRED COMPONENTS ${_components} OPTIONAL_COMPONENTS sparse nlopt)
   message(STATUS "consumer: strata ${strata_VERSION} from ${strata_DIR}")
 else()
   message(FATAL_ERROR "CONSUMER_MODE must be package, subdir or fetchcontent, not '${CONSUMER_MODE}'")
@@ -63,6 +63,15 @@ message(STATUS "consumer (${CONSUMER_MODE}): strata::strata and [${_used}]")
 # (CMake 3.25 and later; its dependencies' stay system ones).
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(consumer PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Werror)
+endif()
+# strata::precompiled compiles what links it with -march=native. On AVX-512,
+# g++ 12 then reports "'__Y' may be used uninitialized" inside its own
+# intrinsic headers (GCC bug 105593, fixed in 13), wherever an optimized build
+# inlines them; the report is about GCC's headers, not about strata's code or
+# the consumer's.
+if(STRATA_PRECOMPILED_LIBRARY AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU"
+   AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  target_compile_options(consumer PRIVATE -Wno-maybe-uninitialized)
 endif()
 if(CONSUMER_MODE STREQUAL "package" AND CMAKE_VERSION VERSION_GREATER_EQUAL 3.25)
   set_property(TARGET strata::strata PROPERTY SYSTEM OFF)

@@ -1,7 +1,8 @@
 # cmake -P script: configure, build and run tests/consumer against strata.
 #   -DMODE=subdir|package|fetchcontent  -DSTRATA_SOURCE_DIR -DSTRATA_BUILD_DIR
 #   -DCONSUMER_SOURCE_DIR -DCONSUMER_BINARY_DIR  -DINSTALL_PREFIX (package)
-#   -DPRECOMPILED=ON (subdir, fetchcontent: build and link strata::precompiled)
+#   -DPRECOMPILED=ON (link strata::precompiled: built from source in subdir and
+#     fetchcontent modes, the installed one in package mode)
 #   -DEXPECT_OUTPUT=<file> (the program must print exactly what this file holds)
 #   -DBUILD_TYPE -DGENERATOR -DMAKE_PROGRAM -DCXX_COMPILER -DCXX_LAUNCHER -DPREFIX_PATH
 # The program's output is left in <CONSUMER_BINARY_DIR>/output.txt.
@@ -33,9 +34,6 @@ set(_prefix_path "${PREFIX_PATH}")
 if(MODE STREQUAL "package")
   if(NOT INSTALL_PREFIX OR NOT STRATA_BUILD_DIR)
     message(FATAL_ERROR "run_consumer.cmake: package mode needs -DINSTALL_PREFIX and -DSTRATA_BUILD_DIR")
-  endif()
-  if(PRECOMPILED)
-    message(FATAL_ERROR "run_consumer.cmake: PRECOMPILED is for subdir and fetchcontent modes")
   endif()
   file(REMOVE_RECURSE "${INSTALL_PREFIX}")
   run(${CMAKE_COMMAND} --install "${STRATA_BUILD_DIR}" --prefix "${INSTALL_PREFIX}"

@@ -2,11 +2,20 @@
 // Pieces the GeoLAM test files share.
 #include <unistd.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
+#include <cstring>
+#include <exception>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <limits>
 #include <string>
+#include <system_error>
 
 #include "geolam/gfm/gfm_config.hpp"
+#include "strata/strata.hpp"
 
 namespace geolam::test {
 
@@ -28,9 +37,79 @@ inline GfmConfig narrow_gfm_config(int64_t image, int64_t patch, int64_t width) 
   return c;
 }
 
+// Parameters of one nn::TransformerBlock of width d and MLP hidden width h,
+// counted from its description (two norms, qkv, projection, two MLP layers).
+inline int64_t block_params(int64_t d, int64_t h) {
+  return 2 * d + (3 * d * d + 3 * d) + (d * d + d) + 2 * d + (d * h + h) + (h * d + d);
+}
+
 // <tmp>/geolam-<suite>-<pid>-<name>: per process, so parallel ctest runs do not collide.
 inline std::filesystem::path temp_path(const std::string& suite, const std::string& name) {
   return std::filesystem::temp_directory_path() / ("geolam-" + suite + "-" + std::to_string(::getpid()) + "-" + name);
 }
+
+// Same shape and the same bits (NaN payloads and the sign of zero included).
+// Two undefined tensors are equal; an undefined and a defined one are not.
+inline bool bitwise_equal(const strata::Tensor<float>& a, const strata::Tensor<float>& b) {
+  if (a.defined() != b.defined()) return false;
+  if (!a.defined()) return true;
+  if (a.shape() != b.shape()) return false;
+  const strata::Tensor<float> x = a.contiguous(), y = b.contiguous();
+  return std::memcmp(x.data(), y.data(), static_cast<std::size_t>(x.numel()) * sizeof(float)) == 0;
+}
+
+// The largest |a - b| over elements, in double; infinity when the shapes
+// differ, so a tolerance check on it fails.
+inline double max_abs_diff(const strata::Tensor<float>& a, const strata::Tensor<float>& b) {
+  if (a.shape() != b.shape()) return std::numeric_limits<double>::infinity();
+  const strata::Tensor<float> x = a.contiguous(), y = b.contiguous();
+  double m = 0;
+  for (int64_t i = 0; i < x.numel(); ++i)
+    m = std::max(m, std::abs(static_cast<double>(x.data()[i]) - static_cast<double>(y.data()[i])));
+  return m;
+}
+
+// The message of the std::exception `f` throws, "" if it throws none.
+template <class F>
+std::string error_of(F&& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// A whole file's bytes ("" if it cannot be read).
+inline std::string read_bytes(const std::filesystem::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(f), {});
+}
+
+// A fresh folder <tmp>/geolam-<suite>-<pid>-<n>, removed with everything in it
+// when the object goes.
+class TempDir {
+ public:
+  explicit TempDir(const std::string& suite) : path_(temp_path(suite, std::to_string(counter()++))) {
+    std::filesystem::remove_all(path_);
+    std::filesystem::create_directories(path_);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  const std::filesystem::path& path() const { return path_; }
+  std::string file(const std::string& name) const { return (path_ / name).string(); }
+  std::string str() const { return path_.string(); }
+
+ private:
+  static int& counter() {
+    static int n = 0;
+    return n;
+  }
+  std::filesystem::path path_;
+};
 
 }  // namespace geolam::test

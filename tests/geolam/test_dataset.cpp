@@ -18,8 +18,11 @@
 #include "geolam/data/manifest.hpp"
 #include "geolam/world/human.hpp"
 #include "geolam/world/robot.hpp"
+#include "geolam_test_helpers.hpp"
 
 namespace {
+
+using geolam::test::TempDir;
 
 namespace fs = std::filesystem;
 using geolam::Episode;
@@ -27,27 +30,6 @@ using geolam::EpisodeError;
 using geolam::EpisodeKind;
 using strata::io::FileDtype;
 using strata::io::TensorEntry;
-
-// A fresh folder per test, removed afterwards.
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() /
-            ("geolam_dataset_" + std::to_string(::getpid()) + "_" + info->test_suite_name() + "_" + info->name());
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-  std::string str() const { return path_.string(); }
-
- private:
-  fs::path path_;
-};
 
 // A short robot demonstration (cut at 12 steps) at 32x32.
 const Episode& robot_episode() {
@@ -123,7 +105,7 @@ void expect_rejected(const std::string& bytes, const std::string& needle) {
 // ---------------------------------------------------------------- round trips
 
 TEST(EpisodeFile, RobotEpisodeRoundTripsBitwise) {
-  TempDir dir;
+  TempDir dir("dataset");
   const Episode& e = robot_episode();
   ASSERT_EQ(e.num_frames(), 12);
   EXPECT_EQ(e.frames.shape(), strata::Shape({12, 32, 32, 3}));
@@ -144,7 +126,7 @@ TEST(EpisodeFile, RobotEpisodeRoundTripsBitwise) {
 }
 
 TEST(EpisodeFile, HumanClipRoundTripsBitwise) {
-  TempDir dir;
+  TempDir dir("dataset");
   geolam::HumanClipConfig c;
   c.frames = 4;
   const geolam::HumanClip clip = geolam::make_human_clip(c, 5);
@@ -161,7 +143,7 @@ TEST(EpisodeFile, HumanClipRoundTripsBitwise) {
 }
 
 TEST(EpisodeFile, AVideoEpisodeIsFramesOnly) {
-  TempDir dir;
+  TempDir dir("dataset");
   Episode v;
   v.kind = EpisodeKind::Video;
   v.frames = strata::Tensor<uint8_t>(strata::Shape{3, 4, 5, 3});
@@ -246,7 +228,7 @@ TEST(EpisodeFile, RejectsBadValuesAndMetadata) {
 }
 
 TEST(EpisodeFile, RejectsCorruptAndTruncatedFiles) {
-  TempDir dir;
+  TempDir dir("dataset");
   const std::string good = geolam::serialize_episode(robot_episode());
   expect_rejected(good.substr(0, good.size() - 100), "truncated?");
   expect_rejected(good.substr(0, 5), "shorter than the 8-byte header length");
@@ -266,7 +248,7 @@ TEST(EpisodeFile, RejectsCorruptAndTruncatedFiles) {
 }
 
 TEST(EpisodeFile, SaveRefusesAnInvalidEpisodeAndWritesNothing) {
-  TempDir dir;
+  TempDir dir("dataset");
   Episode e = robot_episode();
   e.phase = e.phase.slice(0, 0, 5).contiguous();
   EXPECT_THROW(geolam::save_episode(dir.file("x.safetensors"), e), EpisodeError);
@@ -292,7 +274,7 @@ geolam::Manifest small_manifest(const Episode& robot) {
 }
 
 TEST(Manifest, RoundTrips) {
-  TempDir dir;
+  TempDir dir("dataset");
   const geolam::Manifest m = small_manifest(robot_episode());
   EXPECT_EQ(m.episodes[0].file, "episode_00000.safetensors");
   EXPECT_EQ(m.episodes[0].task, 1);
@@ -337,7 +319,7 @@ TEST(Manifest, RejectsWhatIsNotAVersionOneManifest) {
 }
 
 TEST(Manifest, ReadingAFolderWithoutOneSaysSo) {
-  TempDir dir;
+  TempDir dir("dataset");
   EXPECT_THROW(geolam::read_manifest(dir.str()), EpisodeError);
   strata::io::write_file(dir.file("manifest.json"), std::string("{\"format\": "));
   try {
@@ -349,7 +331,7 @@ TEST(Manifest, ReadingAFolderWithoutOneSaysSo) {
 }
 
 TEST(Dataset, LoadsEpisodesAndChecksThemAgainstTheManifest) {
-  TempDir dir;
+  TempDir dir("dataset");
   const Episode& robot = robot_episode();
   geolam::save_episode(dir.file(geolam::episode_file_name(0)), robot);
   geolam::Manifest m;

@@ -16,16 +16,12 @@
 
 namespace {
 
+using geolam::test::bitwise_equal;
+
 using strata::Tensor;
 namespace fs = std::filesystem;
 
-fs::path temp_path(const std::string& name) { return geolam::test::temp_path("ev", name); }
-
-bool bitwise_equal(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  Tensor<float> x = a.contiguous(), y = b.contiguous();
-  return std::memcmp(x.data(), y.data(), static_cast<std::size_t>(x.numel()) * sizeof(float)) == 0;
-}
+fs::path ev_temp_path(const std::string& name) { return geolam::test::temp_path("ev", name); }
 
 geolam::FrameAutoencoderConfig small_config() {
   geolam::FrameAutoencoderConfig c;
@@ -181,7 +177,7 @@ TEST(FrameAutoencoderTrain, OptionsJsonRoundTripAndErrors) {
 TEST(FrameAutoencoderIo, SaveLoadRoundTripIsBitwiseAndFrozen) {
   strata::Generator gen(7);
   const geolam::FrameAutoencoder<float> ae(small_config(), gen);
-  const auto path = temp_path("roundtrip.safetensors");
+  const auto path = ev_temp_path("roundtrip.safetensors");
   geolam::save_frame_autoencoder(path.string(), ae, {{"note", "test"}, {"format", "overridden"}});
   const auto loaded = geolam::load_frame_autoencoder(path.string());
   EXPECT_EQ(loaded->config(), small_config());
@@ -206,7 +202,7 @@ TEST(FrameAutoencoderIo, BadFilesFailNamingTheProblem) {
   const strata::io::Metadata meta{{"format", "geolam-frame-autoencoder"},
                                   {"format_version", "1"},
                                   {"frame_autoencoder_config", nlohmann::json(small_config()).dump()}};
-  const auto path = temp_path("bad.safetensors");
+  const auto path = ev_temp_path("bad.safetensors");
   auto load_error = [&](const strata::nn::StateDict<float>& sd, const strata::io::Metadata& md) {
     strata::io::save_safetensors(path.string(), sd, md);
     try {

@@ -24,17 +24,16 @@ namespace fs = std::filesystem;
 
 namespace {
 
-fs::path temp_path(const std::string& name) { return geolam::test::temp_path("gfm", name); }
+using geolam::test::bitwise_equal;
+using geolam::test::block_params;
+
+fs::path gfm_temp_path(const std::string& name) { return geolam::test::temp_path("gfm", name); }
 
 // A config small enough for finite differences and sub-second training.
 GfmConfig micro_config() { return geolam::test::narrow_gfm_config(8, 4, 8); }
 
 GfmConfig small_test_config() { return geolam::test::narrow_gfm_config(32, 8, 32); }
 
-// Parameters of one nn::TransformerBlock of width d and MLP hidden width h.
-int64_t block_params(int64_t d, int64_t h) {
-  return 2 * d + (3 * d * d + 3 * d) + (d * d + d) + 2 * d + (d * h + h) + (h * d + d);
-}
 
 // Counted from the architecture description, independently of the module.
 int64_t expected_params(const GfmConfig& c) {
@@ -49,12 +48,6 @@ int64_t expected_params(const GfmConfig& c) {
   n += c.decoder_blocks * block_params(D, c.mlp_ratio * D) + 2 * D;  // decoder.blocks, decoder.norm
   n += D * 3 * P2 + 3 * P2;                                          // decoder.head
   return n;
-}
-
-bool bitwise_equal(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  Tensor<float> x = a.contiguous(), y = b.contiguous();
-  return std::memcmp(x.data(), y.data(), static_cast<std::size_t>(x.numel()) * sizeof(float)) == 0;
 }
 
 double max_abs(const Tensor<float>& t) { return static_cast<double>(strata::max(strata::abs(t)).item()); }
@@ -209,7 +202,7 @@ TEST(GfmIo, SaveLoadRoundTripIsBitwiseAndFrozen) {
   GfmConfig c = small_test_config();
   strata::Generator gen(11);
   GeometricModel<float> m(c, gen);
-  const auto path = temp_path("roundtrip.safetensors");
+  const auto path = gfm_temp_path("roundtrip.safetensors");
   save_geometric_model(path.string(), m, {{"note", "test"}});
   auto loaded = load_geometric_model(path.string());
   EXPECT_EQ(loaded->config(), c);
@@ -235,7 +228,7 @@ TEST(GfmIo, BadFilesFailNamingTheKey) {
   strata::Generator gen(13);
   GeometricModel<float> m(c, gen);
   const strata::io::Metadata meta{{kGfmConfigKey, nlohmann::json(c).dump()}};
-  const auto path = temp_path("bad.safetensors");
+  const auto path = gfm_temp_path("bad.safetensors");
   auto load_error = [&](const strata::nn::StateDict<float>& sd, const strata::io::Metadata& md) {
     strata::io::save_safetensors(path.string(), sd, md);
     try {
@@ -287,7 +280,7 @@ TEST(GfmIo, ConvertedWeightsLoadWithAGivenConfig) {
   GfmConfig c = micro_config();
   strata::Generator gen(17);
   GeometricModel<double> source(c, gen);
-  const auto path = temp_path("converted.safetensors");
+  const auto path = gfm_temp_path("converted.safetensors");
   strata::io::save_safetensors(path.string(), source.state_dict());
   EXPECT_THROW(load_geometric_model(path.string()), std::runtime_error);
   GfmConfig other = c;
@@ -343,7 +336,7 @@ TEST(GfmFrames, WorldBatchesArePureFunctionsOfSeedAndIndex) {
 // A dataset folder: a regenerable human clip, the same clip with a wrong seed
 // in its metadata, and a video; only the first yields geometry.
 TEST(GfmFrames, DatasetFramesRegenerateGeometryWhereTheyCan) {
-  const fs::path dir = temp_path("dataset");
+  const fs::path dir = gfm_temp_path("dataset");
   fs::remove_all(dir);
   fs::create_directories(dir);
   HumanClipConfig cfg;

@@ -25,7 +25,11 @@ namespace fs = std::filesystem;
 
 namespace {
 
-fs::path temp_path(const std::string& name) { return geolam::test::temp_path("lam", name); }
+using geolam::test::bitwise_equal;
+using geolam::test::block_params;
+using geolam::test::error_of;
+
+fs::path lam_temp_path(const std::string& name) { return geolam::test::temp_path("lam", name); }
 
 // A GFM small enough for finite differences: 16×16 images, 4×4 patches -> 16 tokens of width 16.
 GfmConfig micro_gfm() { return geolam::test::narrow_gfm_config(16, 4, 16); }
@@ -108,16 +112,6 @@ double grad_of(const LatentActionModel<T>& m, const std::string& prefix) {
   return s;
 }
 
-bool bitwise_equal(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  Tensor<float> x = a.contiguous(), y = b.contiguous();
-  return std::memcmp(x.data(), y.data(), static_cast<std::size_t>(x.numel()) * sizeof(float)) == 0;
-}
-
-// Parameters of one nn::TransformerBlock of width d and MLP hidden width h.
-int64_t block_params(int64_t d, int64_t h) {
-  return 2 * d + (3 * d * d + 3 * d) + (d * d + d) + 2 * d + (d * h + h) + (h * d + d);
-}
 // A cross MultiHeadAttention from width kv to width d: q, kv, proj.
 int64_t cross_params(int64_t d, int64_t kv) { return (d * d + d) + (kv * 2 * d + 2 * d) + (d * d + d); }
 
@@ -132,15 +126,6 @@ std::map<std::string, int64_t> expected_params(const LamConfig& c, int64_t gfm_w
   n["residual"] = 2 * (D * C + C);
   n["geo"] = c.regions() * G + 2 * D + cross_params(G, D) + 2 * G + (G * c.token_channels + c.token_channels);
   return n;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
 }
 
 }  // namespace
@@ -449,7 +434,7 @@ TEST(LatentActionEncoder, RoundTripGivesBitIdenticalCodes) {
     for (auto& p : m.lam->parameters())
       if (p.grad().defined()) p.sub_(strata::mul(p.grad(), strata::scalar<float>(0.1f)));
   }
-  const fs::path path = temp_path("encoder.safetensors");
+  const fs::path path = lam_temp_path("encoder.safetensors");
   const std::string hash = save_latent_action_encoder(path.string(), *m.lam, {{"run", "test"}});
   LatentActionEncoder enc = LatentActionEncoder::load(path.string());
   EXPECT_EQ(enc.hash(), hash);
@@ -480,7 +465,7 @@ TEST(LatentActionEncoder, RoundTripGivesBitIdenticalCodes) {
 
 TEST(LatentActionEncoder, StrictLoadNamesWhatIsWrong) {
   auto m = make_micro();
-  const fs::path good = temp_path("good.safetensors"), bad = temp_path("bad.safetensors");
+  const fs::path good = lam_temp_path("good.safetensors"), bad = lam_temp_path("bad.safetensors");
   save_latent_action_encoder(good.string(), *m.lam);
   auto load_error = [&](const fs::path& p) { return error_of([&] { LatentActionEncoder::load(p.string()); }); };
   strata::io::SafetensorsFile file(good.string());
@@ -537,7 +522,7 @@ TEST(LatentActionEncoder, StrictLoadNamesWhatIsWrong) {
     rewrite(entries, meta);
     EXPECT_NE(load_error(bad).find("no 'format' metadata"), std::string::npos) << load_error(bad);
   }
-  EXPECT_FALSE(load_error(temp_path("does-not-exist.safetensors")).empty());
+  EXPECT_FALSE(load_error(lam_temp_path("does-not-exist.safetensors")).empty());
   EXPECT_TRUE(load_error(good).empty());
   fs::remove(good);
   fs::remove(bad);

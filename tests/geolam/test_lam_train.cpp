@@ -43,15 +43,12 @@ namespace fs = std::filesystem;
 
 namespace {
 
+using geolam::test::read_bytes;
+
 constexpr int kSize = 32;        // frames and GFM input, pixels
 constexpr int kEpisodes = 16;    // human clips
-constexpr int kFrames = 24;      // per clip (stride 20 fits)
+constexpr int kClipFrames = 24;      // per clip (stride 20 fits)
 constexpr int64_t kClipsPerEpisode = 46;  // every (t, k) of 24 frames and strides {5, 10, 15, 20}
-
-std::string read_bytes(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(f), {});
-}
 
 // GFM for 32x32 frames: 16 tokens of width 32.
 GfmConfig test_gfm_config() { return geolam::test::narrow_gfm_config(kSize, 8, 32); }
@@ -85,14 +82,14 @@ class LamTrainTest : public ::testing::Test {
     tc.grid_h = tc.grid_w = 16;
     for (int i = 0; i < kEpisodes; ++i) {
       HumanClipConfig hc;
-      hc.frames = kFrames;
+      hc.frames = kClipFrames;
       const uint64_t seed = 1000 + static_cast<uint64_t>(i);
       HumanClip clip = make_human_clip(hc, seed);
       Episode e = to_episode(clip, kSize, kSize, {}, "test_lam_train");
       const std::string file = episode_file_name(i);
       save_episode((root / "data" / file).string(), e);
       m.episodes.push_back(manifest_entry(e, file));
-      const std::vector<Clip> clips = sample_clips(kFrames, paper_strides(), kClipsPerEpisode, 7, i);
+      const std::vector<Clip> clips = sample_clips(kClipFrames, paper_strides(), kClipsPerEpisode, 7, i);
       const TeacherOutputs t = synthetic_teacher(clip.states, clips, tc, seed);
       save_tokens((root / "tokens" / ("tokens_" + std::to_string(i) + ".safetensors")).string(),
                   tokenize(t, TokenizerConfig{}));
@@ -198,8 +195,8 @@ TEST_F(LamTrainTest, ClipSourceWithoutTokensTakesEveryEndpointPair) {
   LamClipSource data({.data = (root / "data").string(), .tokens = "", .image_size = kSize, .strides = {5, 20}});
   EXPECT_FALSE(data.has_geometry());
   EXPECT_EQ(static_cast<int64_t>(data.train().size() + data.held_out().size()),
-            kEpisodes * count_endpoint_pairs(kFrames, {5, 20}));
-  for (const LamClip& c : data.train()) ASSERT_TRUE((c.k == 5 || c.k == 20) && c.t + c.k < kFrames);
+            kEpisodes * count_endpoint_pairs(kClipFrames, {5, 20}));
+  for (const LamClip& c : data.train()) ASSERT_TRUE((c.k == 5 || c.k == 20) && c.t + c.k < kClipFrames);
   const LamBatch<float> b = data.batch(data.train(), {0, 1});
   EXPECT_FALSE(b.has_geometry());
   EXPECT_EQ(b.tokens.numel(), 0);

@@ -26,32 +26,15 @@
 #include "geolam/probe/probe_metrics.hpp"
 #include "geolam/world/human.hpp"
 #include "geolam/world/robot.hpp"
+#include "geolam_test_helpers.hpp"
 
 namespace {
+
+using geolam::test::TempDir;
 
 namespace fs = std::filesystem;
 using strata::Shape;
 using strata::Tensor;
-
-class TempDir {
- public:
-  TempDir() {
-    path_ = fs::temp_directory_path() / ("geolam_probe_" + std::to_string(::getpid()) + "_" + std::to_string(counter()++));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string str() const { return path_.string(); }
-
- private:
-  static int& counter() {
-    static int c = 0;
-    return c;
-  }
-  fs::path path_;
-};
 
 const geolam::RobotEpisode& robot_run() {
   static const geolam::RobotEpisode ep = [] {
@@ -124,7 +107,7 @@ TEST(ProbeLabels, HumanCameraFrameDisplacementAndRotationByHand) {
 // ---------------------------------------------------------------- probe dataset
 
 TEST(ProbeData, BuildsCodesAndLabelsFromADatasetFolder) {
-  TempDir dir;
+  TempDir dir("probe");
   geolam::Manifest m;
   m.width = m.height = 8;
   std::vector<geolam::Episode> eps = {geolam::to_episode(robot_run(), 8, 8), geolam::to_episode(human_run(), 8, 8)};

@@ -21,6 +21,7 @@
 #include "geolam/teacher/teacher_file.hpp"
 #include "geolam/tokenizer/token_file.hpp"
 #include "geolam/tokenizer/tokenizer.hpp"
+#include "geolam_test_helpers.hpp"
 
 using geolam::GeometryTokens;
 using geolam::TeacherOutputs;
@@ -28,6 +29,9 @@ using geolam::TokenizerConfig;
 using geolam::Vec3;
 
 namespace {
+
+using geolam::test::bitwise_equal;
+using geolam::test::error_of;
 
 constexpr double kF = 0.9;  // focal length / image size of the analytic camera
 
@@ -111,21 +115,6 @@ Truth object_scene(int64_t q, double u, double v) {
 }
 
 float token(const GeometryTokens& m, int64_t b, int64_t r, int64_t c) { return m.tokens(b, r, c); }
-
-bool bitwise_equal(const strata::Tensor<float>& a, const strata::Tensor<float>& b) {
-  auto x = a.to_vector(), y = b.to_vector();
-  return a.shape() == b.shape() && std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0;
-}
-
-template <class F>
-std::string error_of(F f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "no error";
-}
 
 bool contains(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }
 
@@ -519,7 +508,7 @@ TEST(TokenFile, RoundTripAndRejections) {
     auto f2 = strata::io::SafetensorsFile::from_bytes(bytes);
     return error_of([&] { geolam::parse_tokens(strata::io::serialize_safetensors(e, f2.metadata()), "bad"); });
   };
-  EXPECT_TRUE(contains(resave([](GeometryTokens&) {}), "no error"));
+  EXPECT_EQ(resave([](GeometryTokens&) {}), "");
   EXPECT_TRUE(contains(resave([](GeometryTokens& c) { c.tokens.data()[5] = NAN; }), "NaN"));
   EXPECT_TRUE(contains(resave([](GeometryTokens& c) { c.tokens.data()[0] = 1.5f; }), "outside [-1, 1]"));
   EXPECT_TRUE(contains(resave([](GeometryTokens& c) { c.valid.data()[3] = 2; }), "expected 0 or 1"));

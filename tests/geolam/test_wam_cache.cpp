@@ -39,32 +39,12 @@ namespace fs = std::filesystem;
 
 namespace {
 
+using geolam::test::bitwise_equal;
+using geolam::test::error_of;
+using geolam::test::max_abs_diff;
+
 constexpr int kSize = 32;  // frames, E_v and GFM input, pixels
-constexpr int64_t kK = 5;  // Z* stride: the last kK frames of a demo use the clamped end
-
-bool bitwise_equal(const Tensor<float>& a, const Tensor<float>& b) {
-  if (!a.defined() || !b.defined() || a.shape() != b.shape()) return false;
-  Tensor<float> x = a.contiguous(), y = b.contiguous();
-  return std::memcmp(x.data(), y.data(), static_cast<std::size_t>(x.numel()) * sizeof(float)) == 0;
-}
-
-double max_abs_diff(const Tensor<float>& a, const Tensor<float>& b) {
-  EXPECT_EQ(a.shape(), b.shape());
-  const std::vector<float> x = a.to_vector(), y = b.to_vector();
-  double m = 0;
-  for (std::size_t i = 0; i < x.size() && i < y.size(); ++i)
-    m = std::max(m, std::abs(static_cast<double>(x[i]) - static_cast<double>(y[i])));
-  return m;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+constexpr int64_t kStride = 5;  // Z* stride: the last kStride frames of a demo use the clamped end
 
 #define EXPECT_MESSAGE(call, ...)                                  \
   do {                                                             \
@@ -138,7 +118,7 @@ class FeatureCacheTest : public ::testing::Test {
   static fs::path lam_b() { return root / "lam_b.safetensors"; }
   static FeatureCacheBuildOptions options() {
     FeatureCacheBuildOptions o;
-    o.k = kK;
+    o.k = kStride;
     o.batch = 4;  // several batches per episode, the clamped ends inside a batch
     o.lams = {{"geolam", lam_a().string()}, {"pixel", lam_b().string()}};
     return o;
@@ -191,7 +171,7 @@ std::vector<std::pair<int64_t, int64_t>> FeatureCacheTest::progress;
 
 TEST_F(FeatureCacheTest, ShapesAndIdentities) {
   const FeatureCacheInfo& info = cache->info();
-  EXPECT_EQ(info.k, kK);
+  EXPECT_EQ(info.k, kStride);
   EXPECT_EQ(info.image_size, kSize);
   EXPECT_EQ(info.grid_h, 4);
   EXPECT_EQ(info.grid_w, 4);
@@ -266,12 +246,12 @@ TEST_F(FeatureCacheTest, ValuesAreTheFrozenEncodersOutputs) {
     EXPECT_GT(max_abs_diff(c.video.narrow(0, 0, 1), c.video.narrow(0, 1, 1)), 1e-4);  // frames differ
     if (!c.is_robot()) continue;
     const int64_t T = e.num_frames();
-    ASSERT_GT(T, kK + 1);
+    ASSERT_GT(T, kStride + 1);
     const Tensor<float>& z = c.latents.at("geolam");
     auto frame = [&](int64_t t) { return images.narrow(0, t, 1).contiguous(); };
     // Z*^t = E_la(I^t, I^{t+k}) inside the episode and E_la(I^t, I^{T-1}) in the last k frames
-    for (int64_t t : {int64_t{0}, T - kK - 1, T - kK, T - 2, T - 1}) {
-      const int64_t end = std::min(t + kK, T - 1);
+    for (int64_t t : {int64_t{0}, T - kStride - 1, T - kStride, T - 2, T - 1}) {
+      const int64_t end = std::min(t + kStride, T - 1);
       EXPECT_LE(max_abs_diff(z.narrow(0, t, 1), geolam_enc.encode(frame(t), frame(end))), 1e-5) << "t = " << t;
     }
     // controls: the code depends on the pair, and on which LAM made it
@@ -317,7 +297,7 @@ TEST_F(FeatureCacheTest, SaveLoadRoundTripAndHash) {
   eps[2].latents["pixel"].data()[5] += 1e-3f;
   EXPECT_NE(FeatureCache::from_parts(cache->info(), eps).hash(), cache->hash());
   FeatureCacheInfo info = cache->info();
-  info.k = kK + 1;
+  info.k = kStride + 1;
   EXPECT_NE(FeatureCache::from_parts(info, cache->episodes()).hash(), cache->hash());
   info = cache->info();
   info.dataset = "/elsewhere";

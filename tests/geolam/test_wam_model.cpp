@@ -13,22 +13,17 @@
 
 #include "geolam/wam/wam_loss.hpp"
 #include "geolam/wam/world_action_model.hpp"
+#include "geolam_test_helpers.hpp"
 
 namespace {
+
+using geolam::test::max_abs_diff;
 
 using strata::Tensor;
 using Model = geolam::WorldActionModel<float>;
 
 constexpr float kSame = 1e-6f;    // invariances: equal up to float rounding
 constexpr float kChanged = 1e-4f; // a real dependency moves outputs far more than this
-
-float max_abs_diff(const Tensor<float>& a, const Tensor<float>& b) {
-  EXPECT_EQ(a.shape(), b.shape());
-  const Tensor<float> x = a.contiguous(), y = b.contiguous();
-  float m = 0;
-  for (int64_t i = 0; i < x.numel(); ++i) m = std::max(m, std::abs(x.data()[i] - y.data()[i]));
-  return m;
-}
 
 double grad_norm(const Tensor<float>& p) {
   const Tensor<float> g = p.grad();

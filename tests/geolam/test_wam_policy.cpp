@@ -29,10 +29,12 @@
 
 namespace {
 
+using geolam::test::max_abs_diff;
+
 using strata::Tensor;
 namespace fs = std::filesystem;
 
-geolam::FrameAutoencoderConfig ev_config() {
+geolam::FrameAutoencoderConfig policy_ev_config() {
   geolam::FrameAutoencoderConfig c;
   c.image_size = 32;  // the harness renders 64x64: box-filtered by 2, as the cache's frames
   c.patch_size = 8;   // 4x4 tokens, as the WAM's grid
@@ -84,7 +86,7 @@ Deployment make_deployment(const std::string& name, bool latent = true, uint64_t
   d.artifact = d.dir / "wam.safetensors";
   d.ev = d.dir / "ev.safetensors";
   strata::Generator gen(seed);
-  geolam::FrameAutoencoder<float> ev(ev_config(), gen);
+  geolam::FrameAutoencoder<float> ev(policy_ev_config(), gen);
   geolam::save_frame_autoencoder(d.ev.string(), ev);
   d.ev_hash = geolam::module_fingerprint(ev.state_dict());
   const geolam::WamConfig cfg = wam_config(latent);
@@ -105,14 +107,6 @@ bool all_finite(const Tensor<float>& t) {
   for (int64_t i = 0; i < c.numel(); ++i)
     if (!std::isfinite(c.data()[i])) return false;
   return true;
-}
-
-float max_abs_diff(const Tensor<float>& a, const Tensor<float>& b) {
-  EXPECT_EQ(a.shape(), b.shape());
-  const Tensor<float> x = a.contiguous(), y = b.contiguous();
-  float m = 0;
-  for (int64_t i = 0; i < x.numel(); ++i) m = std::max(m, std::abs(x.data()[i] - y.data()[i]));
-  return m;
 }
 
 // PNG width and height from the IHDR chunk.
@@ -228,7 +222,7 @@ TEST(WamPolicy, AWrongEvOrAMissingFileFailsClearly) {
   const Deployment d = make_deployment("wrong");
   const fs::path other = d.dir / "other-ev.safetensors";
   strata::Generator gen(99);
-  geolam::save_frame_autoencoder(other.string(), geolam::FrameAutoencoder<float>(ev_config(), gen));
+  geolam::save_frame_autoencoder(other.string(), geolam::FrameAutoencoder<float>(policy_ev_config(), gen));
   try {
     geolam::load_wam_policy(d.artifact.string(), other.string());
     ADD_FAILURE() << "an E_v of another hash was accepted";

@@ -50,13 +50,10 @@ using strata::Tensor;
 
 namespace {
 
+using geolam::test::read_bytes;
+
 constexpr int64_t kRobot = 32, kVideo = 4, kFrames = 30;
 constexpr int64_t kNv = 16, kCv = 32, kL = 4, kZ = 32;
-
-std::string read_bytes(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(f), {});
-}
 
 // The synthetic cache described at the top; `ev_hash` names its E_v.
 FeatureCache synthetic_cache(const std::string& ev_hash = "e0e0e0e0e0e0e0e0") {

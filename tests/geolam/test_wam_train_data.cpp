@@ -22,6 +22,10 @@
 
 namespace {
 
+using geolam::test::bitwise_equal;
+using geolam::test::error_of;
+using geolam::test::max_abs_diff;
+
 using geolam::CachedEpisode;
 using geolam::FeatureCache;
 using geolam::FeatureCacheInfo;
@@ -127,34 +131,6 @@ geolam::WamDataOptions tiny_options(const std::string& lam = "geolam") {
   o.holdout_fraction = 0.25;
   o.split_seed = 3;
   return o;
-}
-
-float max_abs_diff(const Tensor<float>& a, const Tensor<float>& b) {
-  EXPECT_EQ(a.shape(), b.shape());
-  if (a.shape() != b.shape()) return INFINITY;
-  const Tensor<float> x = a.contiguous(), y = b.contiguous();
-  float m = 0;
-  for (int64_t i = 0; i < x.numel(); ++i) m = std::max(m, std::abs(x.data()[i] - y.data()[i]));
-  return m;
-}
-
-bool bitwise_equal(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.defined() != b.defined()) return false;
-  if (!a.defined()) return true;
-  if (a.shape() != b.shape()) return false;
-  const Tensor<float> x = a.contiguous(), y = b.contiguous();
-  return std::equal(x.data(), x.data() + x.numel(), y.data());
-}
-
-// The message of the std::exception `f` throws ("" if none).
-template <class F>
-std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
 }
 
 // ---------------------------------------------------------------- split
@@ -413,7 +389,7 @@ TEST(WamBatch, CarriesTheCleanStandardizedTargetsItWasNoisedFrom) {
   const int64_t H = spec.horizon;
   ASSERT_EQ(b.targets.x_act.shape(), strata::Shape({B, H, 4}));
   ASSERT_EQ(b.targets.x_lat.shape(), strata::Shape({B, kL, kD}));
-  float noised = 0;
+  double noised = 0;
   for (int64_t n = 0; n < B; ++n) {
     const geolam::WamClipIndex& c = src.train()[static_cast<std::size_t>(idx[static_cast<std::size_t>(n)])];
     const CachedEpisode& e = cache.episodes()[static_cast<std::size_t>(c.episode)];

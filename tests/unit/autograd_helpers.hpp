@@ -2,6 +2,8 @@
 // Test helpers shared by the autograd test files.
 #include <strata/strata.hpp>
 
+#include <string>
+
 namespace strata_test {
 
 // x³ as a custom autograd function; double_differentiable = false marks its
@@ -13,6 +15,17 @@ inline strata::Tensor<double> cube(const strata::Tensor<double>& x, bool double_
         return strata::autograd::Grads<double>{g * in[0] * in[0] * 3.0};
       },
       {.double_differentiable = double_differentiable});
+}
+
+// The message of the strata::Error that f throws ("" if it throws none).
+template <class F>
+std::string error_of(F f) {
+  try {
+    f();
+  } catch (const strata::Error& e) {
+    return e.what();
+  }
+  return "";
 }
 
 }  // namespace strata_test

@@ -17,6 +17,8 @@ using strata::Tensor;
 
 namespace {
 
+using strata_test::error_of;
+
 using TD = Tensor<double>;
 
 TD vec(std::initializer_list<double> v) { return strata::tensor<double>(v); }
@@ -26,17 +28,6 @@ void expect_values(const TD& t, const std::vector<double>& want) {
   std::vector<double> got = t.to_vector();
   ASSERT_EQ(got.size(), want.size());
   for (std::size_t i = 0; i < want.size(); ++i) EXPECT_DOUBLE_EQ(got[i], want[i]) << "element " << i;
-}
-
-// The message of the strata::Error that f throws ("" if it throws none).
-template <class F>
-std::string error_of(F f) {
-  try {
-    f();
-  } catch (const strata::Error& e) {
-    return e.what();
-  }
-  return "";
 }
 
 bool contains(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }

@@ -25,6 +25,8 @@ using strata::Tensor;
 
 namespace {
 
+using strata_test::error_of;
+
 using TD = Tensor<double>;
 using Inputs = std::vector<TD>;
 using Fn = std::function<TD(const Inputs&)>;
@@ -84,16 +86,6 @@ void expect_close(const TD& got, const TD& want, double tol, const std::string& 
   std::vector<double> a = got.to_vector(), b = want.to_vector();
   for (std::size_t j = 0; j < a.size(); ++j)
     EXPECT_NEAR(a[j], b[j], tol * (1 + std::fabs(b[j]))) << what << " element " << j;
-}
-
-template <class F>
-std::string error_of(F f) {
-  try {
-    f();
-  } catch (const strata::Error& e) {
-    return e.what();
-  }
-  return "";
 }
 
 using strata_test::cube;
