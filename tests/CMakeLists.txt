@@ -147,6 +147,26 @@ endif()
 # libpng independently decodes the PNGs strata writes (the writer itself needs no library).
 find_package(PNG QUIET)
 
+# The GeoLAM tests that need an optional component join the unity groups
+# where it was found (and are left out, with a message, where not).
+set(_geolam_extra_0 "")
+set(_geolam_extra_1 "")
+set(_geolam_libs "geolam::common")
+if(TARGET strata::sparse)
+  set(_geolam_extra_0 "+geolam/test_tokenizer.cpp")
+  string(APPEND _geolam_libs ",strata::sparse")
+else()
+  message(STATUS "strata: geolam/test_tokenizer.cpp skipped, strata::sparse not found")
+  set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES geolam/test_tokenizer.cpp)
+endif()
+if(TARGET strata::nlopt)
+  set(_geolam_extra_1 "+geolam/test_probe.cpp")
+  string(APPEND _geolam_libs ",strata::nlopt")
+else()
+  message(STATUS "strata: geolam/test_probe.cpp skipped, strata::nlopt not found")
+  set_property(GLOBAL APPEND PROPERTY STRATA_TEST_SOURCES geolam/test_probe.cpp)
+endif()
+
 # name | labels (comma separated) | sources (comma separated) [| libraries (comma separated; "torch" = LibTorch)]
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp+unit/test_allocator.cpp+unit/test_factories.cpp+unit/test_profiler.cpp"
@@ -169,10 +189,8 @@ set(STRATA_TESTS
   "test_gemm|unit,simd|unit/test_gemm.cpp"
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
   # GeoLAM example code (examples/geolam/, linked as geolam::common), in two unity groups
-  "test_geolam|unit|geolam/test_world.cpp+geolam/test_render.cpp+geolam/test_robot.cpp+geolam/test_dataset.cpp+geolam/test_teacher.cpp+geolam/test_gfm.cpp+geolam/test_lam.cpp,geolam/test_wam_data.cpp+geolam/test_frame_autoencoder.cpp+geolam/test_wam_model.cpp+geolam/test_wam_policy.cpp+geolam/test_wam_train_data.cpp+geolam/test_wam_cache.cpp|geolam::common"
-  "test_geolam_tokenizer|unit|geolam/test_tokenizer.cpp|geolam::common,strata::sparse"
+  "test_geolam|unit|geolam/test_world.cpp+geolam/test_render.cpp+geolam/test_robot.cpp+geolam/test_dataset.cpp+geolam/test_teacher.cpp+geolam/test_gfm.cpp+geolam/test_lam.cpp${_geolam_extra_0},geolam/test_wam_data.cpp+geolam/test_frame_autoencoder.cpp+geolam/test_wam_model.cpp+geolam/test_wam_policy.cpp+geolam/test_wam_train_data.cpp+geolam/test_wam_cache.cpp${_geolam_extra_1}|${_geolam_libs}"
   "test_geolam_video|unit|geolam/test_video.cpp|geolam::video"
-  "test_geolam_probe|unit|geolam/test_probe.cpp|geolam::common,strata::nlopt"
   # End-to-end LAM and WAM training runs (seconds of training each): release build only
   "test_geolam_train|integration|geolam/test_lam_train.cpp+geolam/test_wam_train.cpp|geolam::common"
 )
