@@ -25,6 +25,7 @@
 #include <memory>
 #include <optional>
 #include <set>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,7 @@
 #include "geolam/data/dataset.hpp"
 #include "geolam/lam/lam_export.hpp"
 #include "geolam/lam/lam_trainer.hpp"
+#include "geolam/probe/paired_difference.hpp"
 #include "geolam/probe/probe_report.hpp"
 #include "geolam/probe/probe_suite.hpp"
 #include "geolam/probe/qualitative.hpp"
@@ -61,6 +63,21 @@ const std::vector<RowSpec>& row_specs() {
       {"mean", "Mean predictor (no probe)", O::full, false, false},
   };
   return rows;
+}
+
+// The comparisons the paper's claims rest on, as paired per-seed differences:
+// the full objective against the floors and against pixel reconstruction
+// alone, and pixel reconstruction against the untrained floor.
+std::vector<geolam::RowComparison> comparisons() {
+  auto name = [](const char* key) {
+    for (const RowSpec& r : row_specs())
+      if (std::string(r.key) == key) return std::string(r.name);
+    throw std::logic_error(std::string("geolam_lam ablate: no row ") + key);
+  };
+  return {{name("full"), name("random")},
+          {name("full"), name("mean")},
+          {name("full"), name("pixel")},
+          {name("pixel"), name("random")}};
 }
 
 struct AblateArgs {
@@ -145,7 +162,7 @@ class Ablation {
     }
     write_tables();
     figure();
-    std::cout << geolam::markdown_table(results_);
+    std::cout << geolam::markdown_table(results_) << "\n" << geolam::markdown_paired(results_, comparisons());
     std::cerr << "geolam_lam ablate: done in "
               << fmt_minutes(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count())
               << "; table in " << (fs::path(a_.out) / "ablation.md").string() << "\n";
@@ -234,7 +251,8 @@ class Ablation {
 
   void write_tables() const {
     fs::create_directories(a_.out);
-    const std::string md = geolam::markdown_table(results_);
+    const std::string md = geolam::markdown_table(results_) + "\n## Paired differences\n\n" +
+                           geolam::markdown_paired(results_, comparisons());
     const nlohmann::json j = {{"data", base_.data},
                               {"tokens", base_.tokens},
                               {"gfm", base_.gfm},
@@ -244,7 +262,8 @@ class Ablation {
                               {"batch", base_.batch},
                               {"lr", base_.lr},
                               {"probe", geolam::cli::probe_flags_json(a_.flags)},
-                              {"rows", geolam::rows_to_json(results_)}};
+                              {"rows", geolam::rows_to_json(results_)},
+                              {"paired", geolam::paired_to_json(results_, comparisons())}};
     geolam::write_text_atomic((fs::path(a_.out) / "ablation.md").string(), md);
     geolam::write_text_atomic((fs::path(a_.out) / "ablation.json").string(), j.dump(2) + "\n");
   }
