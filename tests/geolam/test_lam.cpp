@@ -16,6 +16,7 @@
 #include <strata/strata.hpp>
 
 #include "geolam_test_helpers.hpp"
+#include "geolam/lam/lam_eval.hpp"
 #include "geolam/lam/lam_export.hpp"
 #include "geolam/lam/latent_action_model.hpp"
 
@@ -526,4 +527,39 @@ TEST(LatentActionEncoder, StrictLoadNamesWhatIsWrong) {
   EXPECT_TRUE(load_error(good).empty());
   fs::remove(good);
   fs::remove(bad);
+}
+
+TEST(LamEval, GeoFloorAndPerChannelLossesAgreeWithTheTrainingLoss) {
+  Micro<double> m = make_micro<double>();
+  LamBatch<double> batch = make_batch<double>(3);
+  const geolam::LamEval e = geolam::evaluate_lam(*m.lam, batch);
+  ASSERT_EQ(e.geo_channels.size(), 7u);
+  // L_geo is the mean of its channels: each channel's masked MSE over the same valid regions.
+  double mean = 0;
+  for (double c : e.geo_channels) mean += c / 7.0;
+  EXPECT_NEAR(mean, e.geo, 1e-12);
+  // The mean predictor's L_geo is the mean square of the valid targets, by hand.
+  const std::vector<double> t = batch.tokens.to_vector(), v = batch.valid.to_vector();
+  double ss = 0;
+  int64_t valid = 0;
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    if (v[i] == 0) continue;
+    ++valid;
+    for (int c = 0; c < 7; ++c) ss += t[i * 7 + c] * t[i * 7 + c];
+  }
+  EXPECT_NEAR(e.geo_mean, ss / static_cast<double>(valid * 7), 1e-12);
+  // Channel 2 alone, by hand from the prediction.
+  const Tensor<double> m_hat = m.lam->predict_geometry(m.lam->lift(m.lam->encode(batch.image_t, batch.image_tk)));
+  const std::vector<double> p = m_hat.contiguous().to_vector();
+  double c2 = 0;
+  for (std::size_t i = 0; i < v.size(); ++i)
+    if (v[i] != 0) c2 += (p[i * 7 + 2] - t[i * 7 + 2]) * (p[i * 7 + 2] - t[i * 7 + 2]);
+  EXPECT_NEAR(e.geo_channels[2], c2 / static_cast<double>(valid), 1e-12);
+  // Without tokens there is nothing to report.
+  LamBatch<double> bare = batch;
+  bare.tokens = {};
+  bare.valid = {};
+  const geolam::LamEval none = geolam::evaluate_lam(*m.lam, bare);
+  EXPECT_TRUE(std::isnan(none.geo_mean));
+  EXPECT_TRUE(none.geo_channels.empty());
 }

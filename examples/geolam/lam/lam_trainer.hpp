@@ -37,6 +37,7 @@
 #include "../common/content_hash.hpp"
 #include "../common/run_result.hpp"
 #include "../gfm/gfm_io.hpp"
+#include "../tokenizer/motion_cues.hpp"
 #include "../world/config_json.hpp"
 #include "lam_config.hpp"
 #include "lam_data.hpp"
@@ -136,8 +137,13 @@ inline std::vector<int64_t> eval_indices(int64_t n, int64_t count, uint64_t seed
 
 
 inline strata::train::MetricRow eval_row(const LamEval& e) {
-  return {{"pixel_own", e.pixel_own}, {"pixel_shuffled", e.pixel_shuffled}, {"pixel_copy", e.pixel_copy},
-          {"geo", e.geo}};
+  strata::train::MetricRow row = {{"pixel_own", e.pixel_own}, {"pixel_shuffled", e.pixel_shuffled},
+                                  {"pixel_copy", e.pixel_copy}, {"geo", e.geo}, {"geo_mean", e.geo_mean}};
+  for (std::size_t c = 0; c < e.geo_channels.size(); ++c) {
+    const std::string channel = static_cast<int64_t>(c) < kTokenChannels ? std::string(kTokenChannelNames[c]) : std::to_string(c);
+    row.emplace_back("geo_" + channel, e.geo_channels[c]);
+  }
+  return row;
 }
 
 }  // namespace lam_train_detail
