@@ -67,7 +67,7 @@ std::string fixed(double v, int digits) {
 std::string markdown(const std::vector<Row>& rows) {
   std::ostringstream s;
   // Grasps and closest approach grade the policies a 0 % success rate cannot
-  // tell apart (the grasp tolerance is 1.2 cm).
+  // tell apart (the capture funnel: 2.4 cm along the pads, about 3 cm across; strict: 1.2 cm).
   s << "| policy | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
        "|---|---|---|---|---|---|---|---|\n";
   for (const Row& r : rows)

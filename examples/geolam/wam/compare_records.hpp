@@ -63,8 +63,8 @@ struct DomainOutcome {
   // The graded signals of EvalResult (every learned row scores 0 % success,
   // and a rate of 0 says nothing about how close it got): trials in which the
   // bowl was grasped, and the mean over all trials of the closest horizontal
-  // approach of the end effector to the bowl's axis (metres; the grasp
-  // tolerance is 1.2 cm). NaN: a record written before these were kept.
+  // approach of the end effector to the bowl's axis (metres; the capture
+  // funnel's radii are 2.4 and about 3 cm). NaN: a record written before these were kept.
   int64_t grasps = 0;
   double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
 };
@@ -338,8 +338,8 @@ inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
   }
   md += "\nSuccess pooled over seeds with the Wilson 95 % interval; time: mean simulated seconds over successful "
         "trials; grasps: trials in which the bowl was held; closest approach: the least horizontal distance of the "
-        "end effector to the bowl's axis before any grasp, mean over all trials (the default grasp tolerance is "
-        "1.2 cm); open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
+        "end effector to the bowl's axis before any grasp, mean over all trials (the capture funnel's radii are "
+        "2.4 cm along the pads and about 3 cm along the closing axis; 1.2 cm in the strict variant); open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
   if (std::isfinite(mean_predictor)) md += "; the mean predictor's MSE on the same clips is " + fixed(mean_predictor, 4);
   return md + ".\n";
 }

@@ -15,11 +15,16 @@
 
 namespace geolam {
 
+// The stroke and the pads' width set the capture funnel (capture_funnel.hpp):
+// a 16 cm stroke over bowls at most 10.1 cm wide at the rim leaves 2.9 cm each
+// side along the closing axis, and 4.8 cm wide pads (finger_half.x) 2.4 cm
+// along their faces: wide, soft-jawed pads of the kind fitted for round ware,
+// chosen so that the narrower radius spans at least 3 pixels of the frame.
 struct GripperGeometry {
   double gap_min = 0.0;                     // pad-to-pad gap when closed, metres
-  double gap_max = 0.12;                    // when fully open
-  Vec3 finger_half{0.009, 0.006, 0.02};     // half extents of a finger box
-  Vec3 wrist_half{0.022, 0.0, 0.014};       // y is derived: it spans both fingers when open
+  double gap_max = 0.16;                    // when fully open
+  Vec3 finger_half{0.024, 0.006, 0.02};     // half extents of a finger box; x is the pad's half-width
+  Vec3 wrist_half{0.028, 0.0, 0.014};       // y is derived: it spans both fingers when open
 
   double gap(double opening) const { return gap_min + std::clamp(opening, 0.0, 1.0) * (gap_max - gap_min); }
   // The opening whose pad gap is `g` (clamped to [0,1]).

@@ -27,6 +27,7 @@
 
 #include <strata/core/generator.hpp>
 
+#include "capture_funnel.hpp"
 #include "config_json.hpp"
 #include "robot_scene.hpp"
 #include "robot_sim.hpp"
@@ -44,6 +45,16 @@ struct ExpertOptions {
   double hover = 0.06;          // pre-grasp height above the grasp point
   double carry_height = 0.15;   // end-effector height while carrying
   double place_clearance = 0.004;  // bowl base above its support at release
+  // The grasp gates, as fractions of the capture funnel (capture_funnel.hpp)
+  // so that the demonstrations' decisions are as coarse as the task allows:
+  // descend from the hover point once within align_fraction of the funnel's
+  // edge, keep descending while within descend_fraction (wider, so a perturbed
+  // step does not send the expert back up), and close once the end effector
+  // is within height_fraction of the room between the grasp height and the
+  // top of the funnel's height window.
+  double align_fraction = 0.4;
+  double descend_fraction = 0.8;
+  double height_fraction = 0.4;
   uint64_t noise_seed = 0;      // Philox key of the perturbation stream
 };
 
@@ -54,6 +65,11 @@ struct ExpertDecision {
 
 // The expert's next command and the phase it belongs to.
 ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& options = {});
+// The same, aiming for the bowl at `bowl` (its base centre) rather than where
+// the simulator has it: the expert driven by an estimate (a perception
+// ceiling, or an error of a chosen size). Once the bowl is held its position
+// follows from the gripper's, so the estimate is no longer read.
+ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& options, const Vec3& bowl);
 inline Action expert_action(const RobotSim& sim, const ExpertOptions& options = {}) {
   return expert_decide(sim, options).action;
 }
@@ -169,11 +185,16 @@ inline ExpertDecision decision(const Vec3& delta, double gripper, RobotPhase pha
 }  // namespace robot_detail
 
 inline ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& o) {
+  return expert_decide(sim, o, sim.bowl_position());
+}
+
+inline ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& o, const Vec3& bowl_estimate) {
   using robot_detail::decision;
   using robot_detail::dist_xy;
   using robot_detail::move_toward;
   using robot_detail::Priority;
-  const Vec3 ee = sim.ee(), bowl = sim.bowl_position();
+  const Vec3 ee = sim.ee();
+  const Vec3 bowl = sim.holding() ? sim.bowl_position() : bowl_estimate;
   const double g = sim.grasp_height();
   const auto& gripper = sim.physics().gripper;
 
@@ -205,11 +226,12 @@ inline ExpertDecision expert_decide(const RobotSim& sim, const ExpertOptions& o)
   const Vec3 pre = grasp + Vec3(0, 0, o.hover);
   const double w = sim.bowl_width_at(g);
   const double gap = gripper.gap(sim.opening());
-  const double off_axis = dist_xy(ee, bowl);
+  const CaptureFunnel funnel = sim.funnel();
+  const double off_axis = funnel.offset(ee, bowl);
   const bool below_pre = ee.z() <= pre.z() + 0.005;
-  // Wider tolerance once descending, so a perturbed step does not send the expert back up.
-  const bool aligned = off_axis < (ee.z() < pre.z() - 0.005 ? 0.010 : 0.005);
-  if (aligned && std::abs(ee.z() - grasp.z()) < 0.004) {
+  const bool aligned = off_axis < (ee.z() < pre.z() - 0.005 ? o.descend_fraction : o.align_fraction);
+  const double height_gate = o.height_fraction * (funnel.z_hi - g);
+  if (aligned && std::abs(ee.z() - grasp.z()) < height_gate) {
     if (gap >= w - sim.physics().contact_slack) return decision(move_toward(sim, o, grasp), 0.0, RobotPhase::Grasp);
     return decision(Vec3::Zero(), 1.0, RobotPhase::Reach);  // a missed grasp: open again
   }
@@ -273,7 +295,10 @@ inline void to_json(nlohmann::json& j, const ExpertOptions& o) {
                      {"noise", o.noise},
                      {"hover", o.hover},
                      {"carry_height", o.carry_height},
-                     {"place_clearance", o.place_clearance}};
+                     {"place_clearance", o.place_clearance},
+                     {"align_fraction", o.align_fraction},
+                     {"descend_fraction", o.descend_fraction},
+                     {"height_fraction", o.height_fraction}};
 }
 
 inline void from_json(const nlohmann::json& j, ExpertOptions& o) {
@@ -286,8 +311,15 @@ inline void from_json(const nlohmann::json& j, ExpertOptions& o) {
   read(j, "hover", o.hover, w);
   read(j, "carry_height", o.carry_height, w);
   read(j, "place_clearance", o.place_clearance, w);
+  read(j, "align_fraction", o.align_fraction, w);
+  read(j, "descend_fraction", o.descend_fraction, w);
+  read(j, "height_fraction", o.height_fraction, w);
   if (!(o.speed > 0) || !(o.noise >= 0))
     throw std::invalid_argument("expert options: speed must be > 0 and noise >= 0");
+  if (!(o.align_fraction > 0 && o.align_fraction <= o.descend_fraction && o.descend_fraction < 1) ||
+      !(o.height_fraction > 0 && o.height_fraction < 1))
+    throw std::invalid_argument(
+        "expert options: need 0 < align_fraction <= descend_fraction < 1 and 0 < height_fraction < 1");
 }
 
 inline void to_json(nlohmann::json& j, const RobotEpisodeConfig& c) {

@@ -30,6 +30,7 @@
 #include "gripper.hpp"
 #include "sampler.hpp"
 #include "scene.hpp"
+#include "task_variant.hpp"
 
 namespace geolam {
 
@@ -51,7 +52,10 @@ struct RobotPhysics {
   Vec3 workspace_lo{-0.30, -0.34, 0.0};  // end-effector box; z is raised to keep the finger tips
   Vec3 workspace_hi{0.30, 0.34, 0.30};   //   tip_clearance above the table
   double tip_clearance = 0.002;
-  double grasp_tolerance = 0.012;        // end effector to bowl axis, horizontally, for a grasp
+  // Which grasp rule (task_variant.hpp): the capture funnel of capture_funnel.hpp,
+  // or (strict) the end effector within grasp_tolerance of the bowl's axis.
+  TaskVariant variant = TaskVariant::Calibrated;
+  double grasp_tolerance = 0.012;
   double release_margin = 0.004;         // pads this far beyond the bowl's width let it go
   double contact_slack = 0.002;          // a closing gap this far inside the wall still grasps
   double place_tolerance = 0.03;         // success: bowl centre within this of the goal
@@ -98,6 +102,18 @@ struct RobotLayout {
 
   double plate_top() const { return plate_position.z() + plate_half_height; }
 };
+
+// The robot scenes' camera, the same in every layout. Nearly overhead (8° from
+// vertical, from the +x side) and framed on the start region plus the largest
+// object's radius: a tilt foreshortens the far side of the table, and the
+// far side is where the capture funnel spans the fewest pixels (calibration.hpp,
+// docs/geolam/calibration.md); at 45° it frames the region with 2 % to spare.
+struct RobotCameraSpec {
+  Vec3 eye{0.10, 0.0, 0.80};
+  Vec3 target{0.0, 0.0, 0.0};
+  double fov_x_deg = 45.0;
+};
+inline Camera robot_camera(const RobotCameraSpec& c = {}) { return Camera::look_at(c.eye, c.target, c.fov_x_deg); }
 
 // Bowl base-centre goal of `task` in a layout (the table or the plate top).
 Vec3 robot_goal(const RobotLayout& layout, int task, const RobotPhysics& physics);
@@ -311,7 +327,7 @@ inline RobotLayout sample_robot_layout(const RobotSceneConfig& config, uint64_t 
 
   // Bodies, in index order = id order.
   SceneState& S = L.base;
-  S.camera = Camera::look_at(Vec3(0.30, 0.0, 0.55), Vec3(-0.04, 0.0, 0.0), 60.0);
+  S.camera = robot_camera();
   S.light = Light{};
   S.light.direction = Vec3(-0.35, -0.25, -1.0);
   const Material table = novel_background ? novel_table(d) : in_domain_table();
@@ -374,6 +390,7 @@ inline void to_json(nlohmann::json& j, const RobotPhysics& p) {
                      {"workspace_lo", vec_json(p.workspace_lo)},
                      {"workspace_hi", vec_json(p.workspace_hi)},
                      {"tip_clearance", p.tip_clearance},
+                     {"task_variant", to_string(p.variant)},
                      {"grasp_tolerance", p.grasp_tolerance},
                      {"release_margin", p.release_margin},
                      {"contact_slack", p.contact_slack},
@@ -397,6 +414,9 @@ inline void from_json(const nlohmann::json& j, RobotPhysics& p) {
   read_vec(j, "workspace_lo", p.workspace_lo, w);
   read_vec(j, "workspace_hi", p.workspace_hi, w);
   read(j, "tip_clearance", p.tip_clearance, w);
+  std::string variant = to_string(p.variant);
+  robot_detail::read_string(j, "task_variant", variant, w);
+  p.variant = task_variant_from_string(variant);
   read(j, "grasp_tolerance", p.grasp_tolerance, w);
   read(j, "release_margin", p.release_margin, w);
   read(j, "contact_slack", p.contact_slack, w);

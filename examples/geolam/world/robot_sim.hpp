@@ -8,9 +8,11 @@
 //     held bowl above whatever is under it;
 //   - the opening moves toward the command by at most gripper_rate per step;
 //   - closing grasps the bowl when the pads reach its outer wall (from outside,
-//     or at most contact_slack inside) while the end effector is within
-//     grasp_tolerance of the bowl's axis and at a height where the pads overlap
-//     the wall; the bowl then stops the fingers;
+//     or at most contact_slack inside) while the end effector is inside the
+//     capture funnel (capture_funnel.hpp: horizontally, and at a height where
+//     the pads overlap the wall); the bowl then ends centred between the pads
+//     along the closing axis (the nearer pad pushed it there) and stops the
+//     fingers;
 //   - opening past the bowl's width (plus release_margin) releases it; it drops
 //     straight down onto the plate if its centre is over the plate, else onto
 //     the table.
@@ -21,6 +23,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "capture_funnel.hpp"
 #include "gripper.hpp"
 #include "robot_scene.hpp"
 #include "scene.hpp"
@@ -72,6 +75,8 @@ class RobotSim {
   // bowl's width there: the scripted expert grasps at this height.
   double grasp_height() const;
   double bowl_width_at(double height_above_base) const { return layout_.bowl.width_at(height_above_base); }
+  // Where closing grasps this layout's bowl (the task variant's rule).
+  CaptureFunnel funnel() const { return capture_funnel(config_.physics, layout_.bowl); }
 
  private:
   double support_height(const Vec3& xy) const;  // top of the plate or of the table under xy
@@ -116,11 +121,7 @@ inline double RobotSim::grasp_height() const {
   return std::min(std::max(0.5 * layout_.bowl.rim_height, lowest), layout_.bowl.rim_height - 0.005);
 }
 
-inline bool RobotSim::can_grasp() const {
-  const double z = ee_.z() - bowl_.z();
-  return robot_detail::dist_xy(ee_, bowl_) <= config_.physics.grasp_tolerance && z >= 0.005 &&
-         z <= layout_.bowl.rim_height - 0.003;
-}
+inline bool RobotSim::can_grasp() const { return funnel().captures(ee_, bowl_); }
 
 inline void RobotSim::release() {
   holding_ = false;
@@ -161,6 +162,7 @@ inline Vec3 RobotSim::step(const Action& action) {
       holding_ = true;
       on_plate_ = false;
       held_width_ = w;
+      bowl_.y() = ee_.y();
       hold_offset_ = bowl_ - ee_;
     }
   }
