@@ -9,8 +9,13 @@
 // rejects rays cheaply, including bodies that start beyond the nearest hit so
 // far; render() also projects each bound to the pixel rectangle it can cover,
 // so a primary ray only visits the bodies whose rectangle holds its pixel.
-// One sample per pixel centre: a frame is a function of the scene alone,
-// bitwise the same for any thread count.
+// The exact maps (depth, normal, point, id) come from the ray through each
+// pixel's centre; the colour is the mean, in linear light, of a regular
+// s×s grid of samples over the pixel (RenderOptions::supersample), so an
+// edge that moves by a fraction of a pixel changes the frame by a fraction
+// of a step instead of all or nothing (a policy can then see an offset
+// smaller than a pixel). A frame is a function of the scene alone, bitwise
+// the same for any thread count.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -52,6 +57,9 @@ struct RenderOptions {
   bool shadows = true;      // one hard-shadow ray per lit pixel
   double shininess = 40.0;  // Blinn-Phong exponent (weight is Material::specular)
   bool gamma = true;        // encode as sqrt (gamma 2, close to sRGB); false writes linear
+  // Colour samples per pixel along each axis (s×s in all); 1 = the centre
+  // only. 2 costs about 3.4 times the single-sample frame (calibration.md).
+  int supersample = 2;
 };
 
 // Everything a frame says about each pixel (row i, column j, centre ((j+0.5)/W, (i+0.5)/H)).
@@ -398,6 +406,8 @@ inline Frame render(const SceneState& scene, int width, int height, const Render
   if (width < 1 || height < 1 || width > 8192 || height > 8192)
     throw std::runtime_error("render: expected a size between 1x1 and 8192x8192, got " + std::to_string(width) +
                              "x" + std::to_string(height));
+  if (options.supersample < 1 || options.supersample > 8)
+    throw std::runtime_error("render: supersample must be between 1 and 8, got " + std::to_string(options.supersample));
   const int n = static_cast<int>(scene.bodies.size());
   for (const Body& b : scene.bodies)
     if (b.id < 0) throw std::runtime_error("render: body ids must be >= 0 (-1 marks empty pixels), got " + std::to_string(b.id));
@@ -431,6 +441,28 @@ inline Frame render(const SceneState& scene, int width, int height, const Render
   uint8_t background[3];
   for (int c = 0; c < 3; ++c) background[c] = render_detail::to_u8(scene.background[c], options.gamma);
 
+  // Linear colour of the hit (k, lh) of the primary ray d.
+  auto shade = [&](int k, const render_detail::LocalHit& lh, const Vec3& d) -> Vec3 {
+    const Body& b = bodies[k];
+    const Hit h = render_detail::make_hit(b, k, eye, d, lh);
+    const Vec3 a = albedo(b.material, h.local);
+    const double ndl = h.normal.dot(to_light);
+    double lit = 0.0, spec = 0.0;
+    if (ndl > 0) {
+      bool shadowed = false;
+      if (options.shadows) shadowed = render_detail::cast_shadow(bodies, prep, n, h.point + 1e-5 * h.normal, to_light);
+      if (!shadowed) {
+        lit = light.diffuse * ndl;
+        const Vec3 half = (to_light - d).normalized();
+        const double ndh = h.normal.dot(half);
+        if (ndh > spec_cut && b.material.specular > 0)
+          spec = b.material.specular * light.diffuse * render_detail::power(ndh, options.shininess);
+      }
+    }
+    return light.color.cwiseProduct(a * (light.ambient + lit) + Vec3::Constant(spec));
+  };
+  const int ss = options.supersample;
+
   strata::parallel_for(height, grain, [&](int64_t lo, int64_t hi) {
     for (int64_t i = lo; i < hi; ++i) {
       const double v = (static_cast<double>(i) + 0.5) / height;
@@ -439,43 +471,48 @@ inline Frame render(const SceneState& scene, int width, int height, const Render
         const double u = (static_cast<double>(j) + 0.5) / width;
         const Vec3 d = camera_ray(cam, u, v);
         render_detail::LocalHit lh;
-        const int k = render_detail::cast_primary(bodies, prep, n, static_cast<int>(i), static_cast<int>(j), d, &lh);
+        const int row = static_cast<int>(i), col = static_cast<int>(j);
+        const int k = render_detail::cast_primary(bodies, prep, n, row, col, d, &lh);
         if (k < 0) {
           for (int c = 0; c < 3; ++c) {
-            rgb[3 * px + c] = background[c];
             normal[3 * px + c] = 0.f;
             point[3 * px + c] = 0.f;
           }
           depth[px] = 0.f;
           ids[px] = -1;
+        } else {
+          const Hit h = render_detail::make_hit(bodies[k], k, eye, d, lh);
+          const Vec3 nc = cam.pose.rotate_inverse(h.normal);
+          for (int c = 0; c < 3; ++c) {
+            normal[3 * px + c] = static_cast<float>(nc[c]);
+            point[3 * px + c] = static_cast<float>(h.point[c]);
+          }
+          depth[px] = static_cast<float>((h.point - eye).dot(cam.pose.R.col(2)));
+          ids[px] = bodies[k].id;
+        }
+        if (ss == 1) {
+          if (k < 0) {
+            for (int c = 0; c < 3; ++c) rgb[3 * px + c] = background[c];
+          } else {
+            const Vec3 lin = shade(k, lh, d);
+            for (int c = 0; c < 3; ++c) rgb[3 * px + c] = render_detail::to_u8(lin[c], options.gamma);
+          }
           continue;
         }
-        const Body& b = bodies[k];
-        const Hit h = render_detail::make_hit(b, k, eye, d, lh);
-        const Vec3 a = albedo(b.material, h.local);
-        const double ndl = h.normal.dot(to_light);
-        double lit = 0.0, spec = 0.0;
-        if (ndl > 0) {
-          bool shadowed = false;
-          if (options.shadows) shadowed = render_detail::cast_shadow(bodies, prep, n, h.point + 1e-5 * h.normal, to_light);
-          if (!shadowed) {
-            lit = light.diffuse * ndl;
-            const Vec3 half = (to_light - d).normalized();
-            const double ndh = h.normal.dot(half);
-            if (ndh > spec_cut && b.material.specular > 0)
-              spec = b.material.specular * light.diffuse * render_detail::power(ndh, options.shininess);
+        // The sub-samples' rays stay inside the pixel, so the pixel's bound
+        // rectangles (prepare) still hold every body they can meet.
+        Vec3 sum = Vec3::Zero();
+        for (int a = 0; a < ss; ++a)
+          for (int c = 0; c < ss; ++c) {
+            const double su = (static_cast<double>(j) + (c + 0.5) / ss) / width;
+            const double sv = (static_cast<double>(i) + (a + 0.5) / ss) / height;
+            const Vec3 sd = camera_ray(cam, su, sv);
+            render_detail::LocalHit sh;
+            const int sk = render_detail::cast_primary(bodies, prep, n, row, col, sd, &sh);
+            sum += sk < 0 ? scene.background : shade(sk, sh, sd);
           }
-        }
-        const Vec3 nc = cam.pose.rotate_inverse(h.normal);
-        const double z = (h.point - eye).dot(cam.pose.R.col(2));
-        for (int c = 0; c < 3; ++c) {
-          const double lin = light.color[c] * (a[c] * (light.ambient + lit) + spec);
-          rgb[3 * px + c] = render_detail::to_u8(lin, options.gamma);
-          normal[3 * px + c] = static_cast<float>(nc[c]);
-          point[3 * px + c] = static_cast<float>(h.point[c]);
-        }
-        depth[px] = static_cast<float>(z);
-        ids[px] = b.id;
+        sum /= static_cast<double>(ss * ss);
+        for (int c = 0; c < 3; ++c) rgb[3 * px + c] = render_detail::to_u8(sum[c], options.gamma);
       }
     }
   });
