@@ -20,7 +20,7 @@ namespace geolam_data {
 
 struct FromVideosArgs {
   std::string input, out;
-  int size = 64;
+  int size = geolam::kFrameSize;
   geolam::VideoImportOptions import{};
   bool no_crop = false;
   std::string resize = "area";

@@ -1,7 +1,7 @@
 // geolam_data: writes and inspects GeoLAM datasets (episode files and a
 // manifest; see examples/geolam/data/episode.hpp and manifest.hpp).
 //
-//   geolam_data generate --out data/train --human 200 --robot 100 --size 64
+//   geolam_data generate --out data/train --human 200 --robot 100 --size 96
 //   geolam_data generate --out data/ood --robot 20 --domain ood
 //   geolam_data info data/train --verify
 //
@@ -29,6 +29,7 @@
 #include "geolam/data/episode.hpp"
 #include "geolam/data/manifest.hpp"
 #include "geolam/world/human.hpp"
+#include "geolam/world/frame_size.hpp"
 #include "geolam/world/robot.hpp"
 #if defined(GEOLAM_HAVE_VIDEO)
 #include "from_videos.hpp"
@@ -43,7 +44,7 @@ constexpr const char* kGenerator = "geolam_data";
 struct GenerateArgs {
   std::string out;
   int human = 0, robot = 0;
-  int size = 64;
+  int size = geolam::kFrameSize;
   int frames = 32;
   uint64_t seed = 0;
   std::string domain = "id";

@@ -108,7 +108,7 @@ const geolam::cli::RegisterCommand register_encoder{10, [](CLI::App& app) {
                   "keys}}, each optional, laid over the defaults")
       ->check(CLI::ExistingFile);
   sub->add_option("--image-size", args->image_size,
-                  "Frame size S in pixels (default 64; a multiple of the patch size 16, and the size of the "
+                  "Frame size S in pixels (default 96; a multiple of the patch size, 24 by default, and the size of the "
                   "dataset's frames)")
       ->check(at_least(1));
   sub->add_option("--steps", args->steps, "Optimizer steps (default 300)")->check(at_least(1));

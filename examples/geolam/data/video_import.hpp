@@ -35,11 +35,12 @@
 #include "episode.hpp"
 #include "manifest.hpp"
 #include "video.hpp"
+#include "../world/frame_size.hpp"
 
 namespace geolam {
 
 struct VideoImportOptions {
-  int width = 64, height = 64;  // the model resolution
+  int width = kFrameSize, height = kFrameSize;  // the model resolution
   bool center_crop = true;      // crop to the output aspect ratio first (video.hpp)
   Resize resize = Resize::area;
   double target_fps = 10.0;     // the synthetic world's rate; <= 0 keeps every frame

@@ -16,12 +16,13 @@
 #include <string>
 
 #include "../world/config_json.hpp"
+#include "../world/frame_size.hpp"
 
 namespace geolam {
 
 struct GfmConfig {
-  int64_t image_size = 64;  // S: square RGB input, S×S pixels
-  int64_t patch_size = 8;   // P: must divide image_size
+  int64_t image_size = kFrameSize;     // S: square RGB input, S×S pixels
+  int64_t patch_size = kFrameSize / 8;  // P: must divide image_size; an 8×8 token grid at the default size
   int64_t width = 64;       // C: token width of the encoder (divisible by 4 and by num_heads)
   int64_t num_heads = 4;
   int64_t mlp_ratio = 4;     // MLP hidden width = mlp_ratio · width

@@ -51,6 +51,7 @@
 #include "../gfm/frame_source.hpp"
 #include "../gfm/images.hpp"
 #include "../tokenizer/token_file.hpp"
+#include "../world/frame_size.hpp"
 #include "lam_batch.hpp"
 
 namespace geolam {
@@ -58,7 +59,7 @@ namespace geolam {
 struct LamDataOptions {
   std::string data;    // dataset folder (manifest.json + episode files)
   std::string tokens;  // token folder (or one token file) from geolam_tokenizer; empty: no geometry
-  int64_t image_size = 64;  // S of the GFM the clips are for
+  int64_t image_size = kFrameSize;  // S of the GFM the clips are for
   std::vector<int64_t> strides = paper_strides();  // used without tokens
   double holdout_fraction = 0.2;  // share of the eligible episodes held out
   uint64_t split_seed = 0;

@@ -53,6 +53,7 @@
 #include "geolam/wam/frame_autoencoder.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
 #include "geolam/world/config_json.hpp"
+#include "geolam/world/frame_size.hpp"
 
 namespace geolam {
 
@@ -79,7 +80,7 @@ struct FeatureCacheInfo {
   std::string ev_hash;       // of E_v's parameters
   std::map<std::string, std::string> lam_hash;  // LAM name -> LatentActionEncoder::hash()
   int64_t k = 10;            // stride of Z*
-  int64_t image_size = 64;
+  int64_t image_size = kFrameSize;
   int64_t grid_h = 4, grid_w = 4, channels = 32;  // E_v token grid and channels
   int64_t latent_tokens = 4, latent_dim = 32;     // Z* shape (0 when no LAM was given)
 

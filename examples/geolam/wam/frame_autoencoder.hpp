@@ -21,12 +21,13 @@
 #include "geolam/gfm/geometric_model.hpp"
 #include "geolam/gfm/patches.hpp"
 #include "geolam/world/config_json.hpp"
+#include "geolam/world/frame_size.hpp"
 
 namespace geolam {
 
 struct FrameAutoencoderConfig {
-  int64_t image_size = 64;  // S
-  int64_t patch_size = 16;  // P: (S/P)² tokens per frame
+  int64_t image_size = kFrameSize;      // S
+  int64_t patch_size = kFrameSize / 4;  // P: (S/P)² tokens per frame; a 4×4 grid at the default size
   int64_t width = 64;       // transformer width inside encoder and decoder
   int64_t num_heads = 4;
   int64_t mlp_ratio = 4;

@@ -29,6 +29,7 @@
 
 #include <strata/ops/tensor_ops.hpp>
 
+#include "frame_size.hpp"
 #include "render.hpp"
 #include "robot.hpp"
 #include "robot_scene.hpp"
@@ -69,7 +70,7 @@ struct RobotScene {
 std::vector<RobotScene> evaluation_scenes(Domain domain, int n = 20, const RobotPhysics& physics = {});
 
 struct FrameOptions {
-  int width = 64, height = 64;
+  int width = kFrameSize, height = kFrameSize;
   RenderOptions render;
 };
 
@@ -82,10 +83,10 @@ struct TrialResult {
   // The simulator held the bowl after some step (RobotSim::holding()).
   bool grasped = false;
   // Metres: the least horizontal distance from the end effector to the bowl's
-  // axis (the distance the grasp test measures), over the start state and
-  // every step until the grasp (the grasping step included: its pose passed
-  // the test, so a grasp implies closest_approach <= physics.grasp_tolerance);
-  // after a grasp the bowl moves with the gripper and the distance says nothing.
+  // axis, over the start state and every step until the grasp (the grasping
+  // step included: its pose passed the capture funnel's test, so a grasp
+  // implies closest_approach <= the funnel's wider radius); after a grasp the
+  // bowl moves with the gripper and the distance says nothing.
   double closest_approach = std::numeric_limits<double>::quiet_NaN();
 };
 
@@ -97,9 +98,10 @@ struct EvalResult {
   double mean_time = std::numeric_limits<double>::quiet_NaN();  // over successful trials
   // Graded signals for policies that never succeed: how often they got the
   // bowl in hand, and how close they came to its axis (metres, over all
-  // trials; NaN without trials). The grasp tolerance is 1.2 cm, so a mean
-  // well above it says the gripper never got near, one close to it that it
-  // homed in but missed.
+  // trials; NaN without trials). The capture funnel's radii are 2.4 cm along
+  // the pads and about 3 cm along the closing axis (1.2 cm in the strict
+  // variant), so a mean well above them says the gripper never got near, one
+  // close to them that it homed in but missed.
   int64_t grasps = 0;
   double grasp_rate = 0.0;
   double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
@@ -193,7 +195,7 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
     policy.reset();
     TrialResult trial;
     trial.scene = scene;
-    // The same measure as RobotSim's grasp test (robot_sim.hpp, can_grasp).
+    // Horizontal distance to the bowl's axis, the centre of the capture funnel (robot_sim.hpp, can_grasp).
     auto approach = [&sim] { return robot_detail::dist_xy(sim.ee(), sim.bowl_position()); };
     trial.closest_approach = approach();
     while (sim.steps() < max_steps && !trial.success) {

@@ -1,0 +1,72 @@
+#pragma once
+// How many pixels of a rendered robot frame the capture funnel spans: the
+// measure the camera, the resolution and the funnel are chosen by (a policy
+// that reads frames can only be as precise as the frame lets it see).
+//
+// At a point p where the end effector would grasp (the bowl's base centre on
+// the table plus the grasp height), a world offset of r along one axis moves
+// the projected point by some number of pixels of a W×H frame; the span of a
+// funnel radius is the smaller of the moves to +r and to −r. The region swept
+// is where layouts put the bowl (robot_scene.hpp's start region), on a grid.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "capture_funnel.hpp"
+#include "render.hpp"
+#include "robot_scene.hpp"
+#include "scene.hpp"
+
+namespace geolam {
+
+// Pixels a W×H frame of `camera` moves the image of `p` when p moves by
+// `offset` (the smaller of +offset and −offset); 0 if p is behind the camera.
+inline double pixel_span(const Camera& camera, int width, int height, const Vec3& p, const Vec3& offset) {
+  double u0, v0;
+  if (!project(camera, p, &u0, &v0, nullptr)) return 0.0;
+  double span = std::numeric_limits<double>::infinity();
+  for (double s : {1.0, -1.0}) {
+    double u, v;
+    if (!project(camera, p + s * offset, &u, &v, nullptr)) return 0.0;
+    span = std::min(span, std::hypot((u - u0) * width, (v - v0) * height));
+  }
+  return span;
+}
+
+struct FunnelPixels {
+  double pads_px = std::numeric_limits<double>::infinity();     // least span of the pads' radius (world x)
+  double closing_px = std::numeric_limits<double>::infinity();  // least span of the closing radius (world y)
+  // Centimetres per pixel along x and along y at grasp height, least and most over the region.
+  double cm_per_px_min = std::numeric_limits<double>::infinity(), cm_per_px_max = 0.0;
+  Vec3 worst = Vec3::Zero();  // where the narrower span is least
+  double narrow_px() const { return std::min(pads_px, closing_px); }
+};
+
+// The spans of `funnel` over a grid×grid sweep of the bowl's start region
+// (corners included), with the grasp point `grasp_height` above the table.
+inline FunnelPixels funnel_pixels(const Camera& camera, int width, int height, const CaptureFunnel& funnel,
+                                  double grasp_height, int grid = 33) {
+  FunnelPixels out;
+  double worst = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < grid; ++i)
+    for (int j = 0; j < grid; ++j) {
+      const double x = robot_detail::kRegionX * (2.0 * i / (grid - 1) - 1.0);
+      const double y = robot_detail::kRegionY * (2.0 * j / (grid - 1) - 1.0);
+      const Vec3 p(x, y, grasp_height);
+      const double px = pixel_span(camera, width, height, p, Vec3(funnel.pads, 0, 0));
+      const double py = pixel_span(camera, width, height, p, Vec3(0, funnel.closing, 0));
+      out.pads_px = std::min(out.pads_px, px);
+      out.closing_px = std::min(out.closing_px, py);
+      for (double cm : {100.0 * funnel.pads / px, 100.0 * funnel.closing / py}) {
+        out.cm_per_px_min = std::min(out.cm_per_px_min, cm);
+        out.cm_per_px_max = std::max(out.cm_per_px_max, cm);
+      }
+      if (std::min(px, py) < worst) {
+        worst = std::min(px, py);
+        out.worst = p;
+      }
+    }
+  return out;
+}
+
+}  // namespace geolam
