@@ -15,6 +15,7 @@
 #include "capture_funnel.hpp"
 #include "render.hpp"
 #include "robot_scene.hpp"
+#include "robot_sim.hpp"
 #include "scene.hpp"
 
 namespace geolam {
@@ -67,6 +68,32 @@ inline FunnelPixels funnel_pixels(const Camera& camera, int width, int height, c
       }
     }
   return out;
+}
+
+// The narrowest funnel and the lowest grasp height over `layouts` in-domain
+// and as many out-of-domain layouts (seeds 0..layouts−1): the funnel depends
+// on the bowl, and the sweep must hold for every bowl a layout can draw.
+struct WorstFunnel {
+  CaptureFunnel funnel;
+  double grasp_height = 0.0;
+};
+
+inline WorstFunnel worst_funnel(const RobotPhysics& physics, int layouts = 500) {
+  WorstFunnel w;
+  w.funnel.pads = w.funnel.closing = w.grasp_height = std::numeric_limits<double>::infinity();
+  RobotSceneConfig c;
+  c.physics = physics;
+  RobotSim sim;
+  for (Domain d : {Domain::InDomain, Domain::OutOfDomain})
+    for (int s = 0; s < layouts; ++s) {
+      c.domain = d;
+      sim.reset(c, static_cast<uint64_t>(s));
+      const CaptureFunnel f = sim.funnel();
+      w.funnel.pads = std::min(w.funnel.pads, f.pads);
+      w.funnel.closing = std::min(w.funnel.closing, f.closing);
+      w.grasp_height = std::min(w.grasp_height, sim.grasp_height());
+    }
+  return w;
 }
 
 }  // namespace geolam

@@ -14,12 +14,17 @@
 //
 // Reference policies bracket a learned one:
 //   ExpertChunkPolicy  the ceiling: the scripted expert, planned H steps ahead
-//                      on a copy of the simulator (privileged state);
+//                      on a copy of the simulator (privileged state); given a
+//                      bowl error sigma, it aims for the bowl displaced by a
+//                      fixed Gaussian error per horizontal axis, drawn per
+//                      scene: the tolerance curve of a policy that perceives
+//                      the bowl that well and controls perfectly;
 //   ZeroPolicy         the floor: all-zero actions;
 //   OpenLoopPolicy     a fixed action sequence (a blind replay of a demo).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <memory>
 #include <stdexcept>
@@ -27,6 +32,7 @@
 #include <utility>
 #include <vector>
 
+#include <strata/core/generator.hpp>
 #include <strata/ops/tensor_ops.hpp>
 
 #include "frame_size.hpp"
@@ -114,16 +120,21 @@ EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64
 
 class ExpertChunkPolicy : public Policy {
  public:
-  explicit ExpertChunkPolicy(int64_t horizon = 16, ExpertOptions base = {}) : horizon_(horizon), base_(base) {
+  explicit ExpertChunkPolicy(int64_t horizon = 16, ExpertOptions base = {}, double bowl_sigma = 0.0)
+      : horizon_(horizon), base_(base), bowl_sigma_(bowl_sigma) {
     if (horizon < 1) throw std::runtime_error("ExpertChunkPolicy: horizon must be >= 1");
+    if (!(bowl_sigma >= 0)) throw std::runtime_error("ExpertChunkPolicy: bowl_sigma must be >= 0");
   }
-  std::string name() const override { return "expert"; }
+  std::string name() const override;
+  // The error of the bowl estimate in the scene of this seed (zero without a sigma).
+  Vec3 bowl_error(uint64_t scene_seed) const;
   bool wants_frames() const override { return false; }
   strata::Tensor<float> act(const Observation& obs) override;
 
  private:
   int64_t horizon_;
   ExpertOptions base_;
+  double bowl_sigma_;
 };
 
 class ZeroPolicy : public Policy {
@@ -246,14 +257,29 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
   return r;
 }
 
+inline std::string ExpertChunkPolicy::name() const {
+  if (bowl_sigma_ == 0) return "expert";
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "expert, bowl sigma %g cm", 100.0 * bowl_sigma_);
+  return buf;
+}
+
+inline Vec3 ExpertChunkPolicy::bowl_error(uint64_t scene_seed) const {
+  if (bowl_sigma_ == 0) return Vec3::Zero();
+  // A stream of the scene's seed of its own, so the error is the scene's whatever the trial order.
+  const strata::Generator g(mix_seed(scene_seed, 0xB0E1ull));
+  return Vec3(bowl_sigma_ * g.normal_at(0, 0), bowl_sigma_ * g.normal_at(0, 1), 0.0);
+}
+
 inline strata::Tensor<float> ExpertChunkPolicy::act(const Observation& obs) {
   if (obs.privileged == nullptr)
     throw std::runtime_error("ExpertChunkPolicy: needs the simulator (Observation::privileged)");
   RobotSim plan = *obs.privileged;  // plan on a copy: the harness executes a prefix of it
   const ExpertOptions o = expert_options_for(plan.seed(), base_);
+  const Vec3 error = bowl_error(plan.seed());
   strata::Tensor<float> chunk(strata::Shape{horizon_, 4});
   for (int64_t h = 0; h < horizon_; ++h) {
-    const Action a = expert_action(plan, o);
+    const Action a = expert_decide(plan, o, plan.bowl_position() + error).action;
     action_to_row(a, chunk.data() + 4 * h);
     // Step with what the chunk holds (floats), so the plan matches what will run.
     plan.step(action_from_row(chunk.data() + 4 * h));
