@@ -4,6 +4,7 @@
 //   geolam_data generate --out data/train --human 200 --robot 100 --size 96
 //   geolam_data generate --out data/ood --robot 20 --domain ood
 //   geolam_data info data/train --verify
+//   geolam_data calibrate --trials 100
 //
 // Every episode is a function of (--seed, its index, the flags): the same
 // command writes the same bytes, whatever --threads says.
@@ -31,6 +32,7 @@
 #include "geolam/world/human.hpp"
 #include "geolam/world/frame_size.hpp"
 #include "geolam/world/robot.hpp"
+#include "calibrate.hpp"
 #if defined(GEOLAM_HAVE_VIDEO)
 #include "from_videos.hpp"
 #endif
@@ -233,6 +235,9 @@ int main(int argc, char** argv) {
   info->add_option("dir", info_dir, "Dataset folder")->required();
   info->add_flag("--verify", verify, "Also load and validate every episode file against the manifest");
 
+  geolam_data::CalibrateArgs calibrate;
+  CLI::App* calibrate_cmd = geolam_data::add_calibrate(app, calibrate);
+
 #if defined(GEOLAM_HAVE_VIDEO)  // from-videos: episodes of kind "video" made from video files
   geolam_data::FromVideosArgs videos;
   CLI::App* from_videos = geolam_data::add_from_videos(app, videos);
@@ -242,6 +247,7 @@ int main(int argc, char** argv) {
   try {
     if (gen->parsed()) return run_generate(g);
     if (info->parsed()) return run_info(info_dir, verify);
+    if (calibrate_cmd->parsed()) return geolam_data::run_calibrate(calibrate);
 #if defined(GEOLAM_HAVE_VIDEO)
     if (from_videos->parsed()) return geolam_data::run_from_videos(videos);
 #endif
