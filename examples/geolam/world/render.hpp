@@ -10,11 +10,11 @@
 // far; render() also projects each bound to the pixel rectangle it can cover,
 // so a primary ray only visits the bodies whose rectangle holds its pixel.
 // The exact maps (depth, normal, point, id) come from the ray through each
-// pixel's centre; the colour is the mean, in linear light, of a regular
-// s×s grid of samples over the pixel (RenderOptions::supersample), so an
-// edge that moves by a fraction of a pixel changes the frame by a fraction
-// of a step instead of all or nothing (a policy can then see an offset
-// smaller than a pixel). A frame is a function of the scene alone, bitwise
+// pixel's centre; where a silhouette crosses the pixel the colour is the
+// mean, in linear light, of a regular s×s grid of samples over it
+// (RenderOptions::supersample), so an object edge that moves by a fraction
+// of a pixel changes the frame by a fraction of a step instead of all or
+// nothing (a policy can then see an offset smaller than a pixel). A frame is a function of the scene alone, bitwise
 // the same for any thread count.
 #include <algorithm>
 #include <cmath>
@@ -57,8 +57,8 @@ struct RenderOptions {
   bool shadows = true;      // one hard-shadow ray per lit pixel
   double shininess = 40.0;  // Blinn-Phong exponent (weight is Material::specular)
   bool gamma = true;        // encode as sqrt (gamma 2, close to sRGB); false writes linear
-  // Colour samples per pixel along each axis (s×s in all); 1 = the centre
-  // only. 2 costs about 3.4 times the single-sample frame (calibration.md).
+  // Colour samples per pixel along each axis (s×s in all, shaded only in
+  // pixels a silhouette crosses); 1 = the centre only. Cost: calibration.md.
   int supersample = 2;
 };
 
@@ -406,7 +406,7 @@ inline Frame render(const SceneState& scene, int width, int height, const Render
   if (width < 1 || height < 1 || width > 8192 || height > 8192)
     throw std::runtime_error("render: expected a size between 1x1 and 8192x8192, got " + std::to_string(width) +
                              "x" + std::to_string(height));
-  if (options.supersample < 1 || options.supersample > 8)
+  if (options.supersample < 1 || options.supersample > 8)  // at most 64 samples a pixel
     throw std::runtime_error("render: supersample must be between 1 and 8, got " + std::to_string(options.supersample));
   const int n = static_cast<int>(scene.bodies.size());
   for (const Body& b : scene.bodies)
@@ -500,18 +500,33 @@ inline Frame render(const SceneState& scene, int width, int height, const Render
           continue;
         }
         // The sub-samples' rays stay inside the pixel, so the pixel's bound
-        // rectangles (prepare) still hold every body they can meet.
+        // rectangles (prepare) still hold every body they can meet. Where every
+        // sub-sample meets the centre's body the pixel holds no silhouette, and
+        // the centre's shading stands for all of them: the edges that move with
+        // the gripper and the bowl are what must move smoothly, and shading each
+        // sub-sample would cost a shadow ray and a texture lookup apiece.
         Vec3 sum = Vec3::Zero();
+        constexpr int kMaxSamples = 64;
+        int sub_body[kMaxSamples];
+        render_detail::LocalHit sub_hit[kMaxSamples];
+        Vec3 sub_dir[kMaxSamples];
+        bool edge = false;
         for (int a = 0; a < ss; ++a)
           for (int c = 0; c < ss; ++c) {
+            const int s = a * ss + c;
             const double su = (static_cast<double>(j) + (c + 0.5) / ss) / width;
             const double sv = (static_cast<double>(i) + (a + 0.5) / ss) / height;
-            const Vec3 sd = camera_ray(cam, su, sv);
-            render_detail::LocalHit sh;
-            const int sk = render_detail::cast_primary(bodies, prep, n, row, col, sd, &sh);
-            sum += sk < 0 ? scene.background : shade(sk, sh, sd);
+            sub_dir[s] = camera_ray(cam, su, sv);
+            sub_body[s] = render_detail::cast_primary(bodies, prep, n, row, col, sub_dir[s], &sub_hit[s]);
+            edge = edge || sub_body[s] != k;
           }
-        sum /= static_cast<double>(ss * ss);
+        if (!edge) {
+          sum = k < 0 ? scene.background : shade(k, lh, d);
+        } else {
+          for (int s = 0; s < ss * ss; ++s)
+            sum += sub_body[s] < 0 ? scene.background : shade(sub_body[s], sub_hit[s], sub_dir[s]);
+          sum /= static_cast<double>(ss * ss);
+        }
         for (int c = 0; c < 3; ++c) rgb[3 * px + c] = render_detail::to_u8(sum[c], options.gamma);
       }
     }
