@@ -135,7 +135,7 @@ set(STRATA_TESTS
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
   # GeoLAM example code (examples/geolam/, linked as geolam::common)
   "test_geolam_world|unit|geolam/test_world.cpp,geolam/test_render.cpp|geolam::common"
-  "test_geolam_robot|unit|geolam/test_robot.cpp,geolam/test_dataset.cpp|geolam::common"
+  "test_geolam_robot|unit|geolam/test_robot.cpp,geolam/test_dataset.cpp,geolam/test_calibration.cpp|geolam::common"
   "test_geolam_teacher|unit|geolam/test_teacher.cpp|geolam::common"
   "test_geolam_tokenizer|unit|geolam/test_tokenizer.cpp|geolam::common,strata::sparse"
   "test_geolam_video|unit|geolam/test_video.cpp|geolam::video"

@@ -271,6 +271,43 @@ TEST(Render, DeterministicAcrossThreadsAndSeeds) {
   EXPECT_FALSE(same_bytes(one.rgb, render(make_tabletop(TabletopConfig{}, uint64_t{12}), 48, 64).rgb));
 }
 
+// A thin box seen from straight above whose +x edge falls at `edge_px`
+// (pixel units along the image's x) of a 32×32 frame; thin, so that its
+// side face adds under a hundredth of a pixel to the edge.
+SceneState box_with_edge_at(double edge_px) {
+  SceneState s = empty_scene(Vec3(0, 0, 1), Vec3(0, 0, 0));  // camera x is world x here
+  const double top = 0.001, depth = 1.0 - top;
+  const double x_edge = (edge_px / 32.0 - 0.5) / s.camera.fx * depth;
+  Body b = make_body(0, ShapeKind::Box, Vec3(0.5, 0.5, top), Vec3(x_edge - 0.5, 0, 0));
+  b.material.color = Vec3(1, 1, 1);
+  s.bodies.push_back(b);
+  s.background = Vec3(0, 0, 0);
+  return s;
+}
+
+TEST(Render, SupersamplingMovesTheImageWithASubPixelShift) {
+  // 10.1 -> 10.4 px crosses no pixel centre (10.5), so one sample per pixel
+  // cannot see the move; it crosses the sub-sample at 10.25 of a 2×2 grid.
+  RenderOptions one, four;
+  one.supersample = 1;
+  four.supersample = 2;
+  const SceneState a = box_with_edge_at(10.1), b = box_with_edge_at(10.4);
+  EXPECT_TRUE(same_bytes(render(a, 32, 32, one).rgb, render(b, 32, 32, one).rgb));
+  const Frame fa = render(a, 32, 32, four), fb = render(b, 32, 32, four);
+  EXPECT_FALSE(same_bytes(fa.rgb, fb.rgb));
+  // The edge pixel (column 10) is partly covered: a value strictly between the box's and the background's.
+  const int px = pixel_index(fb, 16, 10);
+  const uint8_t box = fb.rgb.data()[3 * pixel_index(fb, 16, 5)], edge = fb.rgb.data()[3 * px];
+  EXPECT_GT(edge, 0);
+  EXPECT_LT(edge, box);
+  // The exact maps stay those of the pixel centre, whatever the sampling.
+  EXPECT_TRUE(same_bytes(fa.id, render(a, 32, 32, one).id));
+  EXPECT_TRUE(same_bytes(fa.depth, render(a, 32, 32, one).depth));
+  RenderOptions bad;
+  bad.supersample = 0;
+  EXPECT_THROW(render(a, 8, 8, bad), std::runtime_error);
+}
+
 TEST(Render, RejectsBadSizesAndIds) {
   SceneState s = empty_scene(Vec3(1, 0, 0), Vec3(0, 0, 0));
   EXPECT_THROW(render(s, 0, 10), std::runtime_error);

@@ -4,6 +4,7 @@
 // per-interval labels, determinism, the Wilson interval and the configs' JSON.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <set>
@@ -193,7 +194,7 @@ TEST(RobotSim, ReleaseAwayFromThePlateDropsTheBowlOnTheTable) {
 
 TEST(RobotSim, ClosingOffTheBowlsAxisGraspsNothing) {
   RobotSim sim(RobotSceneConfig{}, 21);
-  const Vec3 off = grasp_point(sim) + Vec3(0.03, 0, 0);
+  const Vec3 off = grasp_point(sim) + Vec3(1.25 * sim.funnel().pads, 0, 0);
   move_to(sim, off + Vec3(0, 0, 0.06), 1.0);
   move_to(sim, off, 1.0);
   for (int i = 0; i < 12; ++i) sim.step(Action{Vec3::Zero(), 0.0});
@@ -229,15 +230,16 @@ TEST(RobotRollout, ExpertThroughTheChunkHarnessSucceedsInDomainAndOutOfDomain) {
     EXPECT_LT(r.mean_time, 12.0);
     EXPECT_LE(r.ci95.lo, r.success_rate);
     EXPECT_GE(r.ci95.hi, r.success_rate);
-    const double tolerance = geolam::RobotPhysics{}.grasp_tolerance;
     double approach_sum = 0.0;
     for (const auto& t : r.trials) {
       if (t.success) {
         EXPECT_EQ(t.replans, (t.steps + 4) / 5);  // 5-step prefixes, stopped at success
       }
-      // The expert always gets the bowl in hand, so it went within the grasp tolerance.
+      // The expert always gets the bowl in hand, so it went inside the capture funnel.
+      const geolam::CaptureFunnel funnel = RobotSim(t.scene.config, t.scene.seed).funnel();
       EXPECT_TRUE(t.grasped) << geolam::to_string(d) << " seed " << t.scene.seed;
-      EXPECT_LE(t.closest_approach, tolerance) << geolam::to_string(d) << " seed " << t.scene.seed;
+      EXPECT_LE(t.closest_approach, std::max(funnel.pads, funnel.closing))
+          << geolam::to_string(d) << " seed " << t.scene.seed;
       approach_sum += t.closest_approach;
     }
     EXPECT_EQ(r.grasps, static_cast<int64_t>(scenes.size()));
@@ -263,7 +265,7 @@ TEST(RobotRollout, ZeroPolicyNeverSucceeds) {
       EXPECT_FALSE(t.grasped);
       const RobotSim fresh(t.scene.config, t.scene.seed);
       const double start = dist_xy(fresh.ee(), fresh.bowl_position());
-      EXPECT_GT(start, 2 * fresh.physics().grasp_tolerance);
+      EXPECT_GT(start, std::max(fresh.funnel().pads, fresh.funnel().closing));  // outside the funnel's reach
       EXPECT_DOUBLE_EQ(t.closest_approach, start);
       start_sum += start;
     }
@@ -280,7 +282,8 @@ TEST(RobotRollout, ClosestApproachIsTheMinimumOverTheTrialNotTheEnd) {
   // two points of the workspace box, so no clamp shortens it.
   const double L = 0.5 * fresh.physics().max_step;
   const int k = 7;  // not a multiple of the 5-step prefix: the turn falls inside a chunk
-  ASSERT_GT(start - k * L, 2 * fresh.physics().grasp_tolerance) << "the scene puts the bowl too close to test this";
+  ASSERT_GT(start - k * L, 2 * std::max(fresh.funnel().pads, fresh.funnel().closing))
+      << "the scene puts the bowl too close to test this";
   Vec3 toward = fresh.bowl_position() - fresh.ee();
   toward.z() = 0;
   toward *= L / toward.norm();
@@ -481,6 +484,7 @@ TEST(RobotConfig, JsonRoundTripsAndRejectsTypos) {
   c.scene.ood_shift = geolam::OodShift::Background;
   c.scene.task = 1;
   c.scene.physics.max_step = 0.025;
+  c.scene.physics.variant = geolam::TaskVariant::Strict;
   c.max_steps = 123;
   c.expert.noise = 0.0;
   const nlohmann::json j = c;
@@ -488,12 +492,15 @@ TEST(RobotConfig, JsonRoundTripsAndRejectsTypos) {
   EXPECT_EQ(nlohmann::json(back), j);
   EXPECT_EQ(back.scene.physics.max_step, 0.025);
   EXPECT_EQ(back.scene.ood_shift, geolam::OodShift::Background);
+  EXPECT_EQ(back.scene.physics.variant, geolam::TaskVariant::Strict);
   // A partial config edits the defaults.
   const auto partial = nlohmann::json::parse(R"({"scene": {"task": 1}})").get<RobotEpisodeConfig>();
   EXPECT_EQ(partial.scene.task, 1);
   EXPECT_EQ(partial.max_steps, RobotEpisodeConfig{}.max_steps);
   for (const char* bad : {R"({"scene": {"tsak": 1}})", R"({"scene": {"task": 2}})", R"({"scene": {"domain": "lab"}})",
-                          R"({"max_steps": "many"})", R"({"scene": {"physics": {"workspace_lo": [0, 0]}}})"}) {
+                          R"({"max_steps": "many"})", R"({"scene": {"physics": {"workspace_lo": [0, 0]}}})",
+                          R"({"scene": {"physics": {"task_variant": "easy"}}})",
+                          R"({"expert": {"align_fraction": 0.9, "descend_fraction": 0.5}})"}) {
     EXPECT_ANY_THROW(nlohmann::json::parse(bad).get<RobotEpisodeConfig>()) << bad;
   }
 }
