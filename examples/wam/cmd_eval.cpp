@@ -6,6 +6,7 @@
 // floor driven through the same chunk / replan interface.
 //
 //   geolam_wam eval --wam runs/wam_tiny/wam.safetensors --ev runs/ev.safetensors --trials 20 --references
+//   geolam_wam eval ... --task strict    (the same policy on the harder variant: no retraining)
 #include <CLI/CLI.hpp>
 
 #include <cmath>
@@ -27,6 +28,7 @@ namespace {
 
 struct EvalArgs {
   std::string wam, ev, out;
+  std::string task = "calibrated";
   int trials = 20;
   int64_t euler_steps = 10, max_steps = 200, execute = 0;
   uint64_t seed = 0;
@@ -92,6 +94,8 @@ void run_eval(const EvalArgs& a) {
                              std::to_string(horizon) + " steps");
   geolam::FrameOptions frames;
   frames.width = frames.height = static_cast<int>(wam->encoder().config().image_size);
+  geolam::RobotPhysics physics;
+  physics.variant = geolam::task_variant_from_string(a.task);
 
   std::vector<geolam::Policy*> policies{wam.get()};
   geolam::ExpertChunkPolicy expert(horizon);
@@ -104,7 +108,7 @@ void run_eval(const EvalArgs& a) {
             << (wam->artifact().lam.empty() ? std::string("no latent") : "Z* of '" + wam->artifact().lam + "'")
             << "), " << a.trials << " trials per domain, chunk " << horizon << " executing " << execute
             << " before replanning, " << a.euler_steps << " Euler steps, " << strata::get_num_threads()
-            << " threads\n";
+            << " threads, task " << a.task << "\n";
   std::vector<Row> rows;
   for (geolam::Policy* p : policies) {
     for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
@@ -115,7 +119,7 @@ void run_eval(const EvalArgs& a) {
         if (bar && started++ > 0) bar->update(1);
       });
       Row r{p->name(), geolam::to_string(d),
-            geolam::evaluate(counted, geolam::evaluation_scenes(d, a.trials), execute, a.max_steps, frames)};
+            geolam::evaluate(counted, geolam::evaluation_scenes(d, a.trials, physics), execute, a.max_steps, frames)};
       if (bar) {
         bar->update(started > 0 ? 1 : 0, {{"success", r.result.success_rate}});
         bar->finish();
@@ -126,7 +130,7 @@ void run_eval(const EvalArgs& a) {
   const std::string table = markdown(rows);
   std::cout << table;
   if (!a.out.empty()) {
-    nlohmann::json j = {{"wam", a.wam}, {"ev", a.ev}, {"trials", a.trials}, {"execute", execute},
+    nlohmann::json j = {{"wam", a.wam}, {"ev", a.ev}, {"task", a.task}, {"trials", a.trials}, {"execute", execute},
                         {"euler_steps", a.euler_steps}, {"seed", a.seed}, {"max_steps", a.max_steps},
                         {"rows", nlohmann::json::array()}};
     for (const Row& r : rows)
@@ -169,6 +173,11 @@ const geolam::cli::RegisterCommand register_eval{50, [](CLI::App& app) {
       ->check(CLI::ExistingFile);
   sub->add_option("--trials", args->trials, "Trials per domain (the paper: 20 ID + 20 OOD)")
       ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--task", args->task,
+                  "Task variant: calibrated (the capture funnel the demos teach) or strict (the original 1.2 cm "
+                  "grasp rule, a harder task for the same policy)")
+      ->check(CLI::IsMember({"calibrated", "strict"}))
       ->capture_default_str();
   sub->add_flag("--references", args->references,
                 "Also the expert ceiling (scripted expert, planned a chunk ahead) and the zero-action floor");
