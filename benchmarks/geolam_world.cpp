@@ -1,14 +1,15 @@
 // The synthetic world's speed: frames/s of the ray-casting renderer at the
-// model resolutions (64x64, 224x224) on 1 and 2 threads, with and without
+// model resolutions (64x64, 96x96, 224x224) on 1 and 2 threads, with and without
 // shadow rays, on a human-clip frame (table, objects and the 7-part hand);
 // and the cost of generating a human clip (scripting + scene states), alone
-// and with all its frames rendered at 64x64 (what a dataset writer pays).
+// and with all its frames rendered at 96x96 (what a dataset writer pays).
 // The data side must outrun a trainer on 2 cores: compare frames/s with the
 // trainer's frames per second.
 #include <string>
 
 #include "bench_common.hpp"
 #include "geolam/world/human.hpp"
+#include "geolam/world/frame_size.hpp"
 #include "geolam/world/render.hpp"
 
 namespace {
@@ -23,12 +24,13 @@ const geolam::SceneState& bench_scene() {
   return s;
 }
 
-// args: size, threads, shadows
+// args: size, threads, shadows, supersample
 void BM_Render(benchmark::State& st) {
   const int size = static_cast<int>(st.range(0));
   strata::set_num_threads(static_cast<int>(st.range(1)));
   geolam::RenderOptions opt;
   opt.shadows = st.range(2) != 0;
+  opt.supersample = static_cast<int>(st.range(3));
   const geolam::SceneState& scene = bench_scene();
   { geolam::Frame warm = geolam::render(scene, size, size, opt); }
   strata_bench::WallTimer timer;
@@ -69,10 +71,11 @@ void BM_HumanClip(benchmark::State& st) {
 
 // Medians over repetitions: other work shares this machine.
 void render_args(benchmark::internal::Benchmark* b) {
-  b->ArgNames({"size", "threads", "shadows"});
-  for (int size : {64, 224})
-    for (int threads : {1, 2}) b->Args({size, threads, 1});
-  b->Args({64, 1, 0})->Args({224, 1, 0});
+  b->ArgNames({"size", "threads", "shadows", "supersample"});
+  for (int size : {64, geolam::kFrameSize, 224})
+    for (int threads : {1, 2}) b->Args({size, threads, 1, 2});
+  b->Args({64, 1, 0, 2})->Args({224, 1, 0, 2});
+  for (int size : {64, geolam::kFrameSize}) b->Args({size, 1, 1, 1});  // what supersampling costs
   b->Repetitions(5)->ReportAggregatesOnly(true)->UseRealTime()->Unit(benchmark::kMicrosecond);
 }
 
@@ -80,7 +83,7 @@ BENCHMARK(BM_Render)->Apply(render_args);
 BENCHMARK(BM_HumanClip)
     ->ArgName("render")
     ->Arg(0)
-    ->Arg(64)
+    ->Arg(geolam::kFrameSize)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true)
     ->UseRealTime()

@@ -63,8 +63,8 @@ double max_abs(const Tensor<float>& t) { return static_cast<double>(strata::max(
 
 TEST(GfmConfig, PresetsJsonAndValidation) {
   GfmConfig tiny = gfm_preset("tiny"), small = gfm_preset("small");
-  EXPECT_EQ(tiny.image_size, 64);
-  EXPECT_EQ(tiny.tokens(), 64);
+  EXPECT_EQ(tiny.image_size, geolam::kFrameSize);
+  EXPECT_EQ(tiny.tokens(), 64);  // an 8×8 grid whatever the frame size
   EXPECT_GT(small.width, tiny.width);
   GfmConfig back;
   from_json(nlohmann::json(small), back);
@@ -119,16 +119,17 @@ TEST(GeometricModel, TinyShapesNamesAndParameterCount) {
                         "heads.depth.fc1.weight", "heads.normal.fc2.weight", "decoder.inputs.2.proj.weight",
                         "decoder.blocks.0.attn.proj.weight", "decoder.norm.weight", "decoder.head.bias"})
     EXPECT_NE(std::find(names.begin(), names.end(), n), names.end()) << n;
-  Tensor<float> img = strata::rand<float>({1, 3, 64, 64}, gen);
+  const int64_t S = geolam::kFrameSize;
+  Tensor<float> img = strata::rand<float>({1, 3, S, S}, gen);
   ShallowFeatures<float> f = m.shallow(img);
   EXPECT_EQ(f.f0.shape(), (strata::Shape{1, 64, 64}));
   EXPECT_EQ(f.f1.shape(), (strata::Shape{1, 64, 64}));
   EXPECT_GT(max_abs(strata::sub(f.f0, f.f1)), 1e-3);  // F1 is F0 after one more block
   Tensor<float> fd = m.deep(f.f1);
   Tensor<float> rgb = m.decode_rgb(f.f0, f.f1, fd), depth = m.depth(fd), nrm = m.normals(fd);
-  EXPECT_EQ(rgb.shape(), (strata::Shape{1, 3, 64, 64}));
-  EXPECT_EQ(depth.shape(), (strata::Shape{1, 64, 64}));
-  EXPECT_EQ(nrm.shape(), (strata::Shape{1, 3, 64, 64}));
+  EXPECT_EQ(rgb.shape(), (strata::Shape{1, 3, S, S}));
+  EXPECT_EQ(depth.shape(), (strata::Shape{1, S, S}));
+  EXPECT_EQ(nrm.shape(), (strata::Shape{1, 3, S, S}));
   EXPECT_GT(strata::min(rgb).item(), 0.0f);
   EXPECT_LT(strata::max(rgb).item(), 1.0f);
   EXPECT_GT(strata::min(depth).item(), 0.0f);

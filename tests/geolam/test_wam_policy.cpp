@@ -34,7 +34,7 @@ namespace fs = std::filesystem;
 
 geolam::FrameAutoencoderConfig ev_config() {
   geolam::FrameAutoencoderConfig c;
-  c.image_size = 32;  // the harness renders 64x64: box-filtered by 2, as the cache's frames
+  c.image_size = 32;  // the harness renders 96x96: box-filtered by 3, as the cache's frames
   c.patch_size = 8;   // 4x4 tokens, as the WAM's grid
   c.width = 16;
   c.num_heads = 2;
