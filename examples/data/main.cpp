@@ -51,6 +51,7 @@ struct GenerateArgs {
   uint64_t seed = 0;
   std::string domain = "id";
   std::string task = "both";
+  std::string task_variant = "calibrated";
   int robot_max_steps = 300;
   int threads = 0;
   bool force = false;
@@ -78,6 +79,7 @@ geolam::Episode make_episode(const GenerateArgs& a, const Job& job) {
   geolam::RobotEpisodeConfig c;
   c.scene.domain = geolam::domain_from_string(a.domain);
   c.scene.task = a.task == "both" ? static_cast<int>(job.index % geolam::kRobotTasks) : std::stoi(a.task);
+  c.scene.physics.variant = geolam::task_variant_from_string(a.task_variant);
   c.max_steps = a.robot_max_steps;
   const geolam::RobotEpisode ep = geolam::run_expert_episode(c, job.seed);
   if (!ep.success)
@@ -222,6 +224,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"id", "ood"}));
   gen->add_option("--task", g.task, "Robot task: 0 (bowl onto plate), 1 (bowl beside plate) or both (alternating)")
       ->check(CLI::IsMember({"0", "1", "both"}));
+  gen->add_option("--task-variant", g.task_variant,
+                  "Robot grasp rule the expert demonstrates: calibrated (the capture funnel) or strict (1.2 cm)")
+      ->check(CLI::IsMember({"calibrated", "strict"}));
   gen->add_option("--robot-max-steps", g.robot_max_steps, "Longest robot episode, in control steps (0.1 s each)")
       ->check(CLI::Range(10, 100000));
   gen->add_option("--threads", g.threads, "Worker threads (default: physical cores); the output does not depend on it")
