@@ -78,6 +78,10 @@ inline int run_calibrate(const CalibrateArgs& a) {
               "narrowest funnel over 500 ID + 500 OOD layouts: pads %.2f cm, closing %.2f cm; grasp height %.1f mm\n\n",
               a.task.c_str(), spec.eye.x(), spec.eye.y(), spec.eye.z(), spec.target.x(), spec.target.y(),
               spec.target.z(), spec.fov_x_deg, 100 * w.funnel.pads, 100 * w.funnel.closing, 1000 * w.grasp_height);
+  const RegionView view = region_view(camera);
+  std::printf("the start region widened by 8 cm (and its corners 20 cm up) spans u %.3f-%.3f, v %.3f-%.3f of the "
+              "frame\n\n",
+              view.u_lo, view.u_hi, view.v_lo, view.v_hi);
   std::printf("| frame | cm per px | pads radius (px) | closing radius (px) | narrower (px) | least at (x, y) |\n"
               "|---|---|---|---|---|---|\n");
   for (int s : a.sizes) {

@@ -70,6 +70,30 @@ inline FunnelPixels funnel_pixels(const Camera& camera, int width, int height, c
   return out;
 }
 
+// Where the start region lies in the frame (normalized image coordinates,
+// least and most): widened by `margin` on the table (the largest object's
+// radius), and its corners at `lift` above it (the gripper over a goal).
+struct RegionView {
+  double u_lo = 1, u_hi = 0, v_lo = 1, v_hi = 0;
+};
+
+inline RegionView region_view(const Camera& camera, double margin = 0.08, double lift = 0.2) {
+  RegionView r;
+  for (double sx : {-1.0, 1.0})
+    for (double sy : {-1.0, 1.0})
+      for (double z : {0.0, lift}) {
+        const double m = z > 0 ? 0.0 : margin;
+        double u = 0.5, v = 0.5;
+        project(camera, Vec3(sx * (robot_detail::kRegionX + m), sy * (robot_detail::kRegionY + m), z), &u, &v,
+                nullptr);
+        r.u_lo = std::min(r.u_lo, u);
+        r.u_hi = std::max(r.u_hi, u);
+        r.v_lo = std::min(r.v_lo, v);
+        r.v_hi = std::max(r.v_hi, v);
+      }
+  return r;
+}
+
 // The narrowest funnel and the lowest grasp height over `layouts` in-domain
 // and as many out-of-domain layouts (seeds 0..layouts−1): the funnel depends
 // on the bowl, and the sweep must hold for every bowl a layout can draw.
