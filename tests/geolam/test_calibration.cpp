@@ -11,6 +11,7 @@
 #include "geolam/world/calibration.hpp"
 #include "geolam/world/capture_funnel.hpp"
 #include "geolam/world/frame_size.hpp"
+#include "geolam/world/robot.hpp"
 #include "geolam/world/robot_scene.hpp"
 #include "geolam/world/robot_sim.hpp"
 #include "geolam/world/rollout.hpp"
@@ -39,6 +40,12 @@ TEST(Calibration, FunnelSpansThreePixelsOnItsNarrowAxisEverywhereInTheBowlRegion
   const geolam::FunnelPixels p =
       geolam::funnel_pixels(geolam::robot_camera(), geolam::kFrameSize, geolam::kFrameSize, w.funnel, w.grasp_height);
   EXPECT_GE(p.narrow_px(), 3.0) << "least at (" << p.worst.x() << ", " << p.worst.y() << ")";
+  // ... and the camera frames the whole start region with the plate's radius around it.
+  const geolam::RegionView view = geolam::region_view(geolam::robot_camera());
+  EXPECT_GT(view.u_lo, 0.0);
+  EXPECT_LT(view.u_hi, 1.0);
+  EXPECT_GT(view.v_lo, 0.0);
+  EXPECT_LT(view.v_hi, 1.0);
   // Anisotropic as the gripper is: the closing axis allows more than the pads' axis.
   EXPECT_GT(w.funnel.closing, w.funnel.pads);
   // The strict variant is the harder task: its 1.2 cm disc spans under 2 pixels at the same frame size.
@@ -99,6 +106,29 @@ TEST(CaptureFunnel, HeightWindowIsTheWallBetweenItsFloorAndBelowTheRim) {
   EXPECT_FALSE(f.captures(bowl + Vec3(0, 0, f.z_hi + 1e-4), bowl));
   EXPECT_FALSE(f.captures(bowl + Vec3(0, 0, f.z_lo - 1e-4), bowl));
   EXPECT_TRUE(f.height_ok(sim.grasp_height()));
+}
+
+TEST(Calibration, ExpertGatesAreFractionsOfTheFunnel) {
+  RobotSim sim(RobotSceneConfig{}, 9);
+  geolam::ExpertOptions o;
+  o.noise = 0.0;
+  const geolam::CaptureFunnel f = sim.funnel();
+  const Vec3 pre = sim.bowl_position() + Vec3(0, 0, sim.grasp_height() + o.hover);
+  // At the hover point, off the axis along the pads by a fraction of the funnel: it descends
+  // inside align_fraction and re-centres (without descending) outside it.
+  auto dz_at = [&](double fraction) {
+    RobotSim s = sim;
+    const Vec3 at = pre + Vec3(fraction * f.pads, 0, 0);
+    for (int i = 0; i < 200 && (s.ee() - at).norm() > 1e-9; ++i) s.step(Action{at - s.ee(), 1.0});
+    return geolam::expert_decide(s, o).action.delta.z();
+  };
+  EXPECT_LT(dz_at(0.9 * o.align_fraction), -1e-3);
+  EXPECT_NEAR(dz_at(1.1 * o.align_fraction), 0.0, 1e-12);
+  // The same offset in metres is inside the gate of the wider closing axis.
+  RobotSim s = sim;
+  const Vec3 at = pre + Vec3(0, 1.1 * o.align_fraction * f.pads, 0);
+  for (int i = 0; i < 200 && (s.ee() - at).norm() > 1e-9; ++i) s.step(Action{at - s.ee(), 1.0});
+  EXPECT_LT(geolam::expert_decide(s, o).action.delta.z(), -1e-3);
 }
 
 // The expert rows the calibration is frozen with (docs/geolam/calibration.md
