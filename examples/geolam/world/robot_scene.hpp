@@ -8,7 +8,7 @@
 //           (+y, the camera's right) at a fixed offset.
 // The bowl starts at least `min_bowl_goal` from both goals, so a policy that
 // does nothing never succeeds, and anywhere in a region several times wider
-// than the grasp tolerance, so a blind policy rarely does.
+// than the capture funnel (capture_funnel.hpp), so a blind policy rarely does.
 //
 // In-domain scenes share the table, the light and a family of white ceramic
 // bowls (as the paper's training scenes do). Out-of-domain scenes shift what
@@ -246,7 +246,7 @@ inline Material novel_table(Sampler& d) {
   m.color2 = jitter(d, pair[1], 0.04);
   const int kind = d.integer(0, 2);
   m.pattern = kind == 0 ? Pattern::Checker : (kind == 1 ? Pattern::Stripes : Pattern::Noise);
-  m.scale = kind == 2 ? d.uniform(0.05, 0.08) : d.uniform(0.06, 0.10);  // coarse: visible, not aliased, at 64 px
+  m.scale = kind == 2 ? d.uniform(0.05, 0.08) : d.uniform(0.06, 0.10);  // coarse: visible, not aliased, at 96 px
   m.seed = d.bits();
   m.specular = 0.04;
   return m;
