@@ -48,7 +48,9 @@ inline CLI::App* add_calibrate(CLI::App& app, CalibrateArgs& a) {
   cmd->add_option("--task", a.task, "Task variant: calibrated (the capture funnel) or strict (1.2 cm disc)")
       ->check(CLI::IsMember({"calibrated", "strict"}));
   cmd->add_option("--sizes", a.sizes, "Frame sizes to report the geometry at")->delimiter(',');
-  cmd->add_option("--eye", a.eye, "Camera eye x,y,z (metres; default: the robot camera's)")->delimiter(',')->expected(3);
+  cmd->add_option("--eye", a.eye, "Camera eye x,y,z (metres; default: the robot camera's)")
+      ->delimiter(',')
+      ->expected(3);
   cmd->add_option("--target", a.target, "Camera target x,y,z")->delimiter(',')->expected(3);
   cmd->add_option("--fov", a.fov, "Horizontal field of view, degrees")->check(CLI::Range(1.0, 170.0));
   cmd->add_option("--pad-half", a.pad_half, "Pad half-width, metres (GripperGeometry::finger_half.x)")

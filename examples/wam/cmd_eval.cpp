@@ -6,7 +6,7 @@
 // floor driven through the same chunk / replan interface.
 //
 //   geolam_wam eval --wam runs/wam_tiny/wam.safetensors --ev runs/ev.safetensors --trials 20 --references
-//   geolam_wam eval ... --task strict    (the same policy on the harder variant: no retraining)
+//   geolam_wam eval ... --task calibrated --task strict   (also the harder variant, as rows: no retraining)
 #include <CLI/CLI.hpp>
 
 #include <cmath>
@@ -28,7 +28,7 @@ namespace {
 
 struct EvalArgs {
   std::string wam, ev, out;
-  std::string task = "calibrated";
+  std::vector<std::string> tasks{"calibrated"};
   int trials = 20;
   int64_t euler_steps = 10, max_steps = 200, execute = 0;
   uint64_t seed = 0;
@@ -55,7 +55,7 @@ class TrialCounter : public geolam::Policy {
 };
 
 struct Row {
-  std::string policy, domain;
+  std::string policy, task, domain;
   geolam::EvalResult result;
 };
 
@@ -70,10 +70,11 @@ std::string markdown(const std::vector<Row>& rows) {
   std::ostringstream s;
   // Grasps and closest approach grade the policies a 0 % success rate cannot
   // tell apart (the capture funnel: 2.4 cm along the pads, about 3 cm across; strict: 1.2 cm).
-  s << "| policy | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
-       "|---|---|---|---|---|---|---|---|\n";
+  s << "| policy | task | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
+       "|---|---|---|---|---|---|---|---|---|\n";
   for (const Row& r : rows)
-    s << "| " << r.policy << " | " << r.domain << " | " << r.result.successes << "/" << r.result.trials.size() << " | "
+    s << "| " << r.policy << " | " << r.task << " | " << r.domain << " | " << r.result.successes << "/"
+      << r.result.trials.size() << " | "
       << fixed(100 * r.result.success_rate, 0) << " % | [" << fixed(100 * r.result.ci95.lo, 0) << ", "
       << fixed(100 * r.result.ci95.hi, 0) << "] % | " << fixed(r.result.mean_time, 2) << " | " << r.result.grasps
       << "/" << r.result.trials.size() << " | " << fixed(100 * r.result.mean_closest_approach, 1) << " |\n";
@@ -94,8 +95,6 @@ void run_eval(const EvalArgs& a) {
                              std::to_string(horizon) + " steps");
   geolam::FrameOptions frames;
   frames.width = frames.height = static_cast<int>(wam->encoder().config().image_size);
-  geolam::RobotPhysics physics;
-  physics.variant = geolam::task_variant_from_string(a.task);
 
   std::vector<geolam::Policy*> policies{wam.get()};
   geolam::ExpertChunkPolicy expert(horizon);
@@ -108,33 +107,38 @@ void run_eval(const EvalArgs& a) {
             << (wam->artifact().lam.empty() ? std::string("no latent") : "Z* of '" + wam->artifact().lam + "'")
             << "), " << a.trials << " trials per domain, chunk " << horizon << " executing " << execute
             << " before replanning, " << a.euler_steps << " Euler steps, " << strata::get_num_threads()
-            << " threads, task " << a.task << "\n";
+            << " threads\n";
   std::vector<Row> rows;
-  for (geolam::Policy* p : policies) {
-    for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
-      const std::string desc = p->name() + " " + geolam::to_string(d);
-      auto bar = a.run.bar(a.trials, desc, std::max(1, a.trials / 4));
-      int started = 0;
-      TrialCounter counted(*p, [&] {
-        if (bar && started++ > 0) bar->update(1);
-      });
-      Row r{p->name(), geolam::to_string(d),
-            geolam::evaluate(counted, geolam::evaluation_scenes(d, a.trials, physics), execute, a.max_steps, frames)};
-      if (bar) {
-        bar->update(started > 0 ? 1 : 0, {{"success", r.result.success_rate}});
-        bar->finish();
+  for (const std::string& task : a.tasks) {
+    for (geolam::Policy* p : policies) {
+      geolam::RobotPhysics physics;
+      physics.variant = geolam::task_variant_from_string(task);
+      for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
+        const std::string desc = p->name() + " " + task + " " + geolam::to_string(d);
+        auto bar = a.run.bar(a.trials, desc, std::max(1, a.trials / 4));
+        int started = 0;
+        TrialCounter counted(*p, [&] {
+          if (bar && started++ > 0) bar->update(1);
+        });
+        Row r{p->name(), task, geolam::to_string(d),
+              geolam::evaluate(counted, geolam::evaluation_scenes(d, a.trials, physics), execute, a.max_steps, frames)};
+        if (bar) {
+          bar->update(started > 0 ? 1 : 0, {{"success", r.result.success_rate}});
+          bar->finish();
+        }
+        rows.push_back(std::move(r));
       }
-      rows.push_back(std::move(r));
     }
   }
   const std::string table = markdown(rows);
   std::cout << table;
   if (!a.out.empty()) {
-    nlohmann::json j = {{"wam", a.wam}, {"ev", a.ev}, {"task", a.task}, {"trials", a.trials}, {"execute", execute},
+    nlohmann::json j = {{"wam", a.wam}, {"ev", a.ev}, {"trials", a.trials}, {"execute", execute},
                         {"euler_steps", a.euler_steps}, {"seed", a.seed}, {"max_steps", a.max_steps},
                         {"rows", nlohmann::json::array()}};
     for (const Row& r : rows)
       j["rows"].push_back({{"policy", r.policy},
+                           {"task", r.task},
                            {"domain", r.domain},
                            {"successes", r.result.successes},
                            {"trials", r.result.trials.size()},
@@ -174,9 +178,9 @@ const geolam::cli::RegisterCommand register_eval{50, [](CLI::App& app) {
   sub->add_option("--trials", args->trials, "Trials per domain (the paper: 20 ID + 20 OOD)")
       ->check(at_least(1))
       ->capture_default_str();
-  sub->add_option("--task", args->task,
-                  "Task variant: calibrated (the capture funnel the demos teach) or strict (the original 1.2 cm "
-                  "grasp rule, a harder task for the same policy)")
+  sub->add_option("--task", args->tasks,
+                  "Task variant, repeatable (rows per variant): calibrated (the capture funnel the demos teach) or "
+                  "strict (the original 1.2 cm grasp rule, a harder task for the same policy)")
       ->check(CLI::IsMember({"calibrated", "strict"}))
       ->capture_default_str();
   sub->add_flag("--references", args->references,
