@@ -128,6 +128,9 @@ class ExpertChunkPolicy : public Policy {
   std::string name() const override;
   // The error of the bowl estimate in the scene of this seed (zero without a sigma).
   Vec3 bowl_error(uint64_t scene_seed) const;
+  // The chunk the expert plans from `sim`'s state aiming for the bowl displaced by `bowl_error`
+  // (act() passes this scene's; a perception ceiling passes its estimate's).
+  strata::Tensor<float> plan(const RobotSim& sim, const Vec3& bowl_error) const;
   bool wants_frames() const override { return false; }
   strata::Tensor<float> act(const Observation& obs) override;
 
@@ -274,15 +277,18 @@ inline Vec3 ExpertChunkPolicy::bowl_error(uint64_t scene_seed) const {
 inline strata::Tensor<float> ExpertChunkPolicy::act(const Observation& obs) {
   if (obs.privileged == nullptr)
     throw std::runtime_error("ExpertChunkPolicy: needs the simulator (Observation::privileged)");
-  RobotSim plan = *obs.privileged;  // plan on a copy: the harness executes a prefix of it
-  const ExpertOptions o = expert_options_for(plan.seed(), base_);
-  const Vec3 error = bowl_error(plan.seed());
+  return plan(*obs.privileged, bowl_error(obs.privileged->seed()));
+}
+
+inline strata::Tensor<float> ExpertChunkPolicy::plan(const RobotSim& sim, const Vec3& error) const {
+  RobotSim ahead = sim;  // plan on a copy: the harness executes a prefix of it
+  const ExpertOptions o = expert_options_for(ahead.seed(), base_);
   strata::Tensor<float> chunk(strata::Shape{horizon_, 4});
   for (int64_t h = 0; h < horizon_; ++h) {
-    const Action a = expert_decide(plan, o, plan.bowl_position() + error).action;
+    const Action a = expert_decide(ahead, o, ahead.bowl_position() + error).action;
     action_to_row(a, chunk.data() + 4 * h);
     // Step with what the chunk holds (floats), so the plan matches what will run.
-    plan.step(action_from_row(chunk.data() + 4 * h));
+    ahead.step(action_from_row(chunk.data() + 4 * h));
   }
   return chunk;
 }

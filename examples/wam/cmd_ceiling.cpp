@@ -1,0 +1,89 @@
+// geolam_wam ceiling: the perception ceiling of the robot task
+// (wam/perception_ceiling.hpp): a ridge probe from one frame's E_v tokens to
+// the bowl's position, fitted on layouts of its own, driving the scripted
+// expert closed loop on the fixed evaluation scenes. It learns nothing from
+// the demonstrations, so it belongs to the task's calibration
+// (docs/geolam/calibration.md).
+//
+//   geolam_wam ceiling --ev runs/ev.safetensors --layouts 500 --trials 100
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include "geolam/cli/commands.hpp"
+#include "geolam/wam/frame_autoencoder_io.hpp"
+#include "geolam/wam/perception_ceiling.hpp"
+#include "geolam/world/rollout.hpp"
+#include "wam_cli.hpp"
+
+namespace {
+
+struct CeilingArgs {
+  std::string ev;
+  geolam::BowlProbeOptions probe;
+  int trials = 100;
+  std::string task = "calibrated";
+  geolam::cli::RunFlags run;
+};
+
+void run_ceiling(const CeilingArgs& a) {
+  a.run.apply();
+  const auto t0 = std::chrono::steady_clock::now();
+  const geolam::BowlProbe probe = geolam::BowlProbe::fit(geolam::load_frame_autoencoder(a.ev), a.probe);
+  const double fit_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  geolam::RobotPhysics physics;
+  physics.variant = geolam::task_variant_from_string(a.task);
+  geolam::FrameOptions frames;
+  frames.width = frames.height = probe.size();
+  std::printf("probe: %d layouts x %d frames, ridge %g, fitted in %.1f s; task %s, %d trials per domain\n\n",
+              a.probe.layouts, a.probe.frames_per_layout, a.probe.ridge, fit_s, a.task.c_str(), a.trials);
+  std::printf("| domain | probe error at the start, x / y (cm, RMS) | success | rate | Wilson 95 %% | grasped |\n"
+              "|---|---|---|---|---|---|\n");
+  geolam::PerceptionCeilingPolicy ceiling(probe);
+  for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
+    const auto scenes = geolam::evaluation_scenes(d, a.trials, physics);
+    double ex = 0, ey = 0;
+    for (const geolam::RobotScene& s : scenes) {
+      const geolam::RobotSim sim(s.config, s.seed);
+      const geolam::Vec3 e = probe.predict(geolam::render(sim.state(), frames.width, frames.height).rgb) -
+                             sim.bowl_position();
+      ex += e.x() * e.x();
+      ey += e.y() * e.y();
+    }
+    const geolam::EvalResult r = geolam::evaluate(ceiling, scenes, 5, 200, frames);
+    std::printf("| %s | %.1f / %.1f | %lld/%d | %.0f %% | [%.0f, %.0f] %% | %lld/%d |\n", geolam::to_string(d),
+                100 * std::sqrt(ex / a.trials), 100 * std::sqrt(ey / a.trials), static_cast<long long>(r.successes),
+                a.trials, 100 * r.success_rate, 100 * r.ci95.lo, 100 * r.ci95.hi, static_cast<long long>(r.grasps),
+                a.trials);
+  }
+}
+
+const geolam::cli::RegisterCommand register_ceiling{55, [](CLI::App& app) {
+  auto args = std::make_shared<CeilingArgs>();
+  using geolam::cli::at_least;
+  CLI::App* sub = app.add_subcommand(
+      "ceiling", "The perception ceiling: a ridge probe from E_v tokens to the bowl's position driving the expert");
+  sub->add_option("--ev", args->ev, "E_v weights (geolam_wam encoder)")->required()->check(CLI::ExistingFile);
+  sub->add_option("--layouts", args->probe.layouts, "Layouts of the probe's fitting set")
+      ->check(at_least(2))
+      ->capture_default_str();
+  sub->add_option("--frames-per-layout", args->probe.frames_per_layout, "Frames per layout, over the approach")
+      ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--ridge", args->probe.ridge, "L2 penalty on the standardized features")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--trials", args->trials, "Closed-loop trials per domain")->check(at_least(1))->capture_default_str();
+  sub->add_option("--task", args->task, "Task variant: calibrated or strict")
+      ->check(CLI::IsMember({"calibrated", "strict"}))
+      ->capture_default_str();
+  args->run.add_to(sub);
+  sub->callback([args] { run_ceiling(*args); });
+}};
+
+}  // namespace
