@@ -1,9 +1,10 @@
 // geolam_data: writes and inspects GeoLAM datasets (episode files and a
 // manifest; see examples/geolam/data/episode.hpp and manifest.hpp).
 //
-//   geolam_data generate --out data/train --human 200 --robot 100 --size 64
+//   geolam_data generate --out data/train --human 200 --robot 100 --size 96
 //   geolam_data generate --out data/ood --robot 20 --domain ood
 //   geolam_data info data/train --verify
+//   geolam_data calibrate --trials 100
 //
 // Every episode is a function of (--seed, its index, the flags): the same
 // command writes the same bytes, whatever --threads says.
@@ -29,7 +30,9 @@
 #include "geolam/data/episode.hpp"
 #include "geolam/data/manifest.hpp"
 #include "geolam/world/human.hpp"
+#include "geolam/world/frame_size.hpp"
 #include "geolam/world/robot.hpp"
+#include "calibrate.hpp"
 #if defined(GEOLAM_HAVE_VIDEO)
 #include "from_videos.hpp"
 #endif
@@ -43,11 +46,12 @@ constexpr const char* kGenerator = "geolam_data";
 struct GenerateArgs {
   std::string out;
   int human = 0, robot = 0;
-  int size = 64;
+  int size = geolam::kFrameSize;
   int frames = 32;
   uint64_t seed = 0;
   std::string domain = "id";
   std::string task = "both";
+  std::string task_variant = "calibrated";
   int robot_max_steps = 300;
   int threads = 0;
   bool force = false;
@@ -75,6 +79,7 @@ geolam::Episode make_episode(const GenerateArgs& a, const Job& job) {
   geolam::RobotEpisodeConfig c;
   c.scene.domain = geolam::domain_from_string(a.domain);
   c.scene.task = a.task == "both" ? static_cast<int>(job.index % geolam::kRobotTasks) : std::stoi(a.task);
+  c.scene.physics.variant = geolam::task_variant_from_string(a.task_variant);
   c.max_steps = a.robot_max_steps;
   const geolam::RobotEpisode ep = geolam::run_expert_episode(c, job.seed);
   if (!ep.success)
@@ -219,6 +224,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"id", "ood"}));
   gen->add_option("--task", g.task, "Robot task: 0 (bowl onto plate), 1 (bowl beside plate) or both (alternating)")
       ->check(CLI::IsMember({"0", "1", "both"}));
+  gen->add_option("--task-variant", g.task_variant,
+                  "Robot grasp rule the expert demonstrates: calibrated (the capture funnel) or strict (1.2 cm)")
+      ->check(CLI::IsMember({"calibrated", "strict"}));
   gen->add_option("--robot-max-steps", g.robot_max_steps, "Longest robot episode, in control steps (0.1 s each)")
       ->check(CLI::Range(10, 100000));
   gen->add_option("--threads", g.threads, "Worker threads (default: physical cores); the output does not depend on it")
@@ -232,6 +240,9 @@ int main(int argc, char** argv) {
   info->add_option("dir", info_dir, "Dataset folder")->required();
   info->add_flag("--verify", verify, "Also load and validate every episode file against the manifest");
 
+  geolam_data::CalibrateArgs calibrate;
+  CLI::App* calibrate_cmd = geolam_data::add_calibrate(app, calibrate);
+
 #if defined(GEOLAM_HAVE_VIDEO)  // from-videos: episodes of kind "video" made from video files
   geolam_data::FromVideosArgs videos;
   CLI::App* from_videos = geolam_data::add_from_videos(app, videos);
@@ -241,6 +252,7 @@ int main(int argc, char** argv) {
   try {
     if (gen->parsed()) return run_generate(g);
     if (info->parsed()) return run_info(info_dir, verify);
+    if (calibrate_cmd->parsed()) return geolam_data::run_calibrate(calibrate);
 #if defined(GEOLAM_HAVE_VIDEO)
     if (from_videos->parsed()) return geolam_data::run_from_videos(videos);
 #endif

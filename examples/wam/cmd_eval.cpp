@@ -6,6 +6,7 @@
 // floor driven through the same chunk / replan interface.
 //
 //   geolam_wam eval --wam runs/wam_tiny/wam.safetensors --ev runs/ev.safetensors --trials 20 --references
+//   geolam_wam eval ... --task calibrated --task strict   (also the harder variant, as rows: no retraining)
 #include <CLI/CLI.hpp>
 
 #include <cmath>
@@ -27,6 +28,7 @@ namespace {
 
 struct EvalArgs {
   std::string wam, ev, out;
+  std::vector<std::string> tasks{"calibrated"};
   int trials = 20;
   int64_t euler_steps = 10, max_steps = 200, execute = 0;
   uint64_t seed = 0;
@@ -53,7 +55,7 @@ class TrialCounter : public geolam::Policy {
 };
 
 struct Row {
-  std::string policy, domain;
+  std::string policy, task, domain;
   geolam::EvalResult result;
 };
 
@@ -67,11 +69,12 @@ std::string fixed(double v, int digits) {
 std::string markdown(const std::vector<Row>& rows) {
   std::ostringstream s;
   // Grasps and closest approach grade the policies a 0 % success rate cannot
-  // tell apart (the grasp tolerance is 1.2 cm).
-  s << "| policy | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
-       "|---|---|---|---|---|---|---|---|\n";
+  // tell apart (the capture funnel: 2.4 cm along the pads, about 3 cm across; strict: 1.2 cm).
+  s << "| policy | task | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
+       "|---|---|---|---|---|---|---|---|---|\n";
   for (const Row& r : rows)
-    s << "| " << r.policy << " | " << r.domain << " | " << r.result.successes << "/" << r.result.trials.size() << " | "
+    s << "| " << r.policy << " | " << r.task << " | " << r.domain << " | " << r.result.successes << "/"
+      << r.result.trials.size() << " | "
       << fixed(100 * r.result.success_rate, 0) << " % | [" << fixed(100 * r.result.ci95.lo, 0) << ", "
       << fixed(100 * r.result.ci95.hi, 0) << "] % | " << fixed(r.result.mean_time, 2) << " | " << r.result.grasps
       << "/" << r.result.trials.size() << " | " << fixed(100 * r.result.mean_closest_approach, 1) << " |\n";
@@ -106,21 +109,25 @@ void run_eval(const EvalArgs& a) {
             << " before replanning, " << a.euler_steps << " Euler steps, " << strata::get_num_threads()
             << " threads\n";
   std::vector<Row> rows;
-  for (geolam::Policy* p : policies) {
-    for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
-      const std::string desc = p->name() + " " + geolam::to_string(d);
-      auto bar = a.run.bar(a.trials, desc, std::max(1, a.trials / 4));
-      int started = 0;
-      TrialCounter counted(*p, [&] {
-        if (bar && started++ > 0) bar->update(1);
-      });
-      Row r{p->name(), geolam::to_string(d),
-            geolam::evaluate(counted, geolam::evaluation_scenes(d, a.trials), execute, a.max_steps, frames)};
-      if (bar) {
-        bar->update(started > 0 ? 1 : 0, {{"success", r.result.success_rate}});
-        bar->finish();
+  for (const std::string& task : a.tasks) {
+    for (geolam::Policy* p : policies) {
+      geolam::RobotPhysics physics;
+      physics.variant = geolam::task_variant_from_string(task);
+      for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
+        const std::string desc = p->name() + " " + task + " " + geolam::to_string(d);
+        auto bar = a.run.bar(a.trials, desc, std::max(1, a.trials / 4));
+        int started = 0;
+        TrialCounter counted(*p, [&] {
+          if (bar && started++ > 0) bar->update(1);
+        });
+        Row r{p->name(), task, geolam::to_string(d),
+              geolam::evaluate(counted, geolam::evaluation_scenes(d, a.trials, physics), execute, a.max_steps, frames)};
+        if (bar) {
+          bar->update(started > 0 ? 1 : 0, {{"success", r.result.success_rate}});
+          bar->finish();
+        }
+        rows.push_back(std::move(r));
       }
-      rows.push_back(std::move(r));
     }
   }
   const std::string table = markdown(rows);
@@ -131,6 +138,7 @@ void run_eval(const EvalArgs& a) {
                         {"rows", nlohmann::json::array()}};
     for (const Row& r : rows)
       j["rows"].push_back({{"policy", r.policy},
+                           {"task", r.task},
                            {"domain", r.domain},
                            {"successes", r.result.successes},
                            {"trials", r.result.trials.size()},
@@ -169,6 +177,11 @@ const geolam::cli::RegisterCommand register_eval{50, [](CLI::App& app) {
       ->check(CLI::ExistingFile);
   sub->add_option("--trials", args->trials, "Trials per domain (the paper: 20 ID + 20 OOD)")
       ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--task", args->tasks,
+                  "Task variant, repeatable (rows per variant): calibrated (the capture funnel the demos teach) or "
+                  "strict (the original 1.2 cm grasp rule, a harder task for the same policy)")
+      ->check(CLI::IsMember({"calibrated", "strict"}))
       ->capture_default_str();
   sub->add_flag("--references", args->references,
                 "Also the expert ceiling (scripted expert, planned a chunk ahead) and the zero-action floor");

@@ -14,12 +14,17 @@
 //
 // Reference policies bracket a learned one:
 //   ExpertChunkPolicy  the ceiling: the scripted expert, planned H steps ahead
-//                      on a copy of the simulator (privileged state);
+//                      on a copy of the simulator (privileged state); given a
+//                      bowl error sigma, it aims for the bowl displaced by a
+//                      fixed Gaussian error per horizontal axis, drawn per
+//                      scene: the tolerance curve of a policy that perceives
+//                      the bowl that well and controls perfectly;
 //   ZeroPolicy         the floor: all-zero actions;
 //   OpenLoopPolicy     a fixed action sequence (a blind replay of a demo).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <memory>
 #include <stdexcept>
@@ -27,8 +32,10 @@
 #include <utility>
 #include <vector>
 
+#include <strata/core/generator.hpp>
 #include <strata/ops/tensor_ops.hpp>
 
+#include "frame_size.hpp"
 #include "render.hpp"
 #include "robot.hpp"
 #include "robot_scene.hpp"
@@ -69,7 +76,7 @@ struct RobotScene {
 std::vector<RobotScene> evaluation_scenes(Domain domain, int n = 20, const RobotPhysics& physics = {});
 
 struct FrameOptions {
-  int width = 64, height = 64;
+  int width = kFrameSize, height = kFrameSize;
   RenderOptions render;
 };
 
@@ -82,10 +89,10 @@ struct TrialResult {
   // The simulator held the bowl after some step (RobotSim::holding()).
   bool grasped = false;
   // Metres: the least horizontal distance from the end effector to the bowl's
-  // axis (the distance the grasp test measures), over the start state and
-  // every step until the grasp (the grasping step included: its pose passed
-  // the test, so a grasp implies closest_approach <= physics.grasp_tolerance);
-  // after a grasp the bowl moves with the gripper and the distance says nothing.
+  // axis, over the start state and every step until the grasp (the grasping
+  // step included: its pose passed the capture funnel's test, so a grasp
+  // implies closest_approach <= the funnel's wider radius); after a grasp the
+  // bowl moves with the gripper and the distance says nothing.
   double closest_approach = std::numeric_limits<double>::quiet_NaN();
 };
 
@@ -97,9 +104,10 @@ struct EvalResult {
   double mean_time = std::numeric_limits<double>::quiet_NaN();  // over successful trials
   // Graded signals for policies that never succeed: how often they got the
   // bowl in hand, and how close they came to its axis (metres, over all
-  // trials; NaN without trials). The grasp tolerance is 1.2 cm, so a mean
-  // well above it says the gripper never got near, one close to it that it
-  // homed in but missed.
+  // trials; NaN without trials). The capture funnel's radii are 2.4 cm along
+  // the pads and about 3 cm along the closing axis (1.2 cm in the strict
+  // variant), so a mean well above them says the gripper never got near, one
+  // close to them that it homed in but missed.
   int64_t grasps = 0;
   double grasp_rate = 0.0;
   double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
@@ -112,16 +120,24 @@ EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64
 
 class ExpertChunkPolicy : public Policy {
  public:
-  explicit ExpertChunkPolicy(int64_t horizon = 16, ExpertOptions base = {}) : horizon_(horizon), base_(base) {
+  explicit ExpertChunkPolicy(int64_t horizon = 16, ExpertOptions base = {}, double bowl_sigma = 0.0)
+      : horizon_(horizon), base_(base), bowl_sigma_(bowl_sigma) {
     if (horizon < 1) throw std::runtime_error("ExpertChunkPolicy: horizon must be >= 1");
+    if (!(bowl_sigma >= 0)) throw std::runtime_error("ExpertChunkPolicy: bowl_sigma must be >= 0");
   }
-  std::string name() const override { return "expert"; }
+  std::string name() const override;
+  // The error of the bowl estimate in the scene of this seed (zero without a sigma).
+  Vec3 bowl_error(uint64_t scene_seed) const;
+  // The chunk the expert plans from `sim`'s state aiming for the bowl displaced by `bowl_error`
+  // (act() passes this scene's; a perception ceiling passes its estimate's).
+  strata::Tensor<float> plan(const RobotSim& sim, const Vec3& bowl_error) const;
   bool wants_frames() const override { return false; }
   strata::Tensor<float> act(const Observation& obs) override;
 
  private:
   int64_t horizon_;
   ExpertOptions base_;
+  double bowl_sigma_;
 };
 
 class ZeroPolicy : public Policy {
@@ -193,7 +209,7 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
     policy.reset();
     TrialResult trial;
     trial.scene = scene;
-    // The same measure as RobotSim's grasp test (robot_sim.hpp, can_grasp).
+    // Horizontal distance to the bowl's axis, the centre of the capture funnel (robot_sim.hpp, can_grasp).
     auto approach = [&sim] { return robot_detail::dist_xy(sim.ee(), sim.bowl_position()); };
     trial.closest_approach = approach();
     while (sim.steps() < max_steps && !trial.success) {
@@ -244,17 +260,35 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
   return r;
 }
 
+inline std::string ExpertChunkPolicy::name() const {
+  if (bowl_sigma_ == 0) return "expert";
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "expert, bowl sigma %g cm", 100.0 * bowl_sigma_);
+  return buf;
+}
+
+inline Vec3 ExpertChunkPolicy::bowl_error(uint64_t scene_seed) const {
+  if (bowl_sigma_ == 0) return Vec3::Zero();
+  // A stream of the scene's seed of its own, so the error is the scene's whatever the trial order.
+  const strata::Generator g(mix_seed(scene_seed, 0xB0E1ull));
+  return Vec3(bowl_sigma_ * g.normal_at(0, 0), bowl_sigma_ * g.normal_at(0, 1), 0.0);
+}
+
 inline strata::Tensor<float> ExpertChunkPolicy::act(const Observation& obs) {
   if (obs.privileged == nullptr)
     throw std::runtime_error("ExpertChunkPolicy: needs the simulator (Observation::privileged)");
-  RobotSim plan = *obs.privileged;  // plan on a copy: the harness executes a prefix of it
-  const ExpertOptions o = expert_options_for(plan.seed(), base_);
+  return plan(*obs.privileged, bowl_error(obs.privileged->seed()));
+}
+
+inline strata::Tensor<float> ExpertChunkPolicy::plan(const RobotSim& sim, const Vec3& error) const {
+  RobotSim ahead = sim;  // plan on a copy: the harness executes a prefix of it
+  const ExpertOptions o = expert_options_for(ahead.seed(), base_);
   strata::Tensor<float> chunk(strata::Shape{horizon_, 4});
   for (int64_t h = 0; h < horizon_; ++h) {
-    const Action a = expert_action(plan, o);
+    const Action a = expert_decide(ahead, o, ahead.bowl_position() + error).action;
     action_to_row(a, chunk.data() + 4 * h);
     // Step with what the chunk holds (floats), so the plan matches what will run.
-    plan.step(action_from_row(chunk.data() + 4 * h));
+    ahead.step(action_from_row(chunk.data() + 4 * h));
   }
   return chunk;
 }
