@@ -21,6 +21,7 @@
 #include "geolam_test_helpers.hpp"
 #include "geolam/common/content_hash.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
+#include "geolam/wam/perception_ceiling.hpp"
 #include "geolam/wam/wam_artifact.hpp"
 #include "geolam/wam/wam_compare.hpp"
 #include "geolam/wam/wam_latency.hpp"
@@ -505,6 +506,38 @@ TEST(WamCompare, TheExpertCeilingSucceedsThroughTheComparisonsChunkInterface) {
     const geolam::EvalResult r = geolam::evaluate(expert, geolam::evaluation_scenes(d, 20), spec.execute, 200);
     EXPECT_GE(r.success_rate, 0.95) << geolam::to_string(d);
   }
+}
+
+// The perception ceiling's probe is a regression that can fit its own
+// layouts (so its error on new ones measures E_v, not the fit), and the
+// ceiling plans exactly as the expert would with the probe's estimate.
+TEST(PerceptionCeiling, ProbeFitsItsLayoutsAndTheCeilingPlansWithItsEstimate) {
+  strata::Generator gen(5);
+  auto ev = std::make_shared<geolam::FrameAutoencoder<float>>(ev_config(), gen);
+  geolam::BowlProbeOptions o;
+  o.layouts = 24;
+  o.frames_per_layout = 2;  // the start frame and one halfway to the grasp
+  o.ridge = 1e-4;
+  const geolam::BowlProbe probe = geolam::BowlProbe::fit(ev, o);
+  geolam::RobotSceneConfig c;
+  const geolam::RobotSim sim(c, geolam::BowlProbe::layout_seed(o, 0));
+  const geolam::Vec3 estimate = probe.predict(geolam::render(sim.state(), 32, 32).rgb);
+  EXPECT_LT((estimate - sim.bowl_position()).norm(), 0.01);
+  EXPECT_EQ(estimate.z(), 0.0);
+
+  geolam::PerceptionCeilingPolicy ceiling(probe);
+  geolam::Observation obs;
+  obs.rgb = geolam::render(sim.state(), 32, 32).rgb;
+  obs.privileged = &sim;
+  const Tensor<float> chunk = ceiling.act(obs);
+  geolam::Vec3 error = estimate - sim.bowl_position();
+  error.z() = 0.0;
+  const Tensor<float> expected = geolam::ExpertChunkPolicy(16).plan(sim, error);
+  ASSERT_EQ(chunk.shape(), expected.shape());
+  EXPECT_EQ(std::memcmp(chunk.data(), expected.data(), sizeof(float) * static_cast<std::size_t>(chunk.numel())), 0);
+
+  o.layouts = 1;
+  EXPECT_THROW(geolam::BowlProbe::fit(ev, o), std::invalid_argument);
 }
 
 }  // namespace
