@@ -507,7 +507,7 @@ TEST(WamCompare, TheExpertCeilingSucceedsThroughTheComparisonsChunkInterface) {
 // ceiling plans exactly as the expert would with the probe's estimate.
 TEST(PerceptionCeiling, ProbeFitsItsLayoutsAndTheCeilingPlansWithItsEstimate) {
   strata::Generator gen(5);
-  auto ev = std::make_shared<geolam::FrameAutoencoder<float>>(ev_config(), gen);
+  auto ev = std::make_shared<geolam::FrameAutoencoder<float>>(policy_ev_config(), gen);
   geolam::BowlProbeOptions o;
   o.layouts = 24;
   o.frames_per_layout = 2;  // the start frame and one halfway to the grasp
