@@ -260,26 +260,34 @@ add_test(NAME consumer_fetchcontent
           -DMODE=fetchcontent -DBUILD_TYPE=Release
           -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-fetchcontent
           -P ${_strata_consumer_script})
-set_tests_properties(consumer_fetchcontent PROPERTIES FIXTURES_SETUP strata_consumer_output)
+set_tests_properties(consumer_fetchcontent PROPERTIES FIXTURES_SETUP strata_consumer_header_only)
 set(_strata_integration_tests consumer_subdir consumer_fetchcontent)
 
 # Header-only and precompiled give the same program: the same checks pass and
-# the same lines are printed, bit for bit, as by consumer_fetchcontent.
+# the same lines are printed, bit for bit, as by consumer_fetchcontent. The
+# two builds run side by side; consumer_outputs_agree compares what they printed.
 if(STRATA_INSTALL)
   set(_strata_package_args -DMODE=package -DBUILD_TYPE=Release)
   if(TARGET strata_precompiled)
-    list(APPEND _strata_package_args -DPRECOMPILED=ON
-         -DEXPECT_OUTPUT=${CMAKE_CURRENT_BINARY_DIR}/consumer-fetchcontent/output.txt)
+    list(APPEND _strata_package_args -DPRECOMPILED=ON)
   endif()
   add_test(NAME consumer_package
     COMMAND ${CMAKE_COMMAND} ${_strata_consumer_args} ${_strata_package_args}
             -DINSTALL_PREFIX=${PROJECT_BINARY_DIR}/consumer-install
             -DCONSUMER_BINARY_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-package
             -P ${_strata_consumer_script})
-  if(TARGET strata_precompiled)
-    set_tests_properties(consumer_package PROPERTIES FIXTURES_REQUIRED strata_consumer_output)
-  endif()
+  set_tests_properties(consumer_package PROPERTIES FIXTURES_SETUP strata_consumer_precompiled)
   list(APPEND _strata_integration_tests consumer_package)
+  if(TARGET strata_precompiled)
+    add_test(NAME consumer_outputs_agree
+      COMMAND ${CMAKE_COMMAND}
+              -DHEADER_ONLY=${CMAKE_CURRENT_BINARY_DIR}/consumer-fetchcontent/output.txt
+              -DPRECOMPILED=${CMAKE_CURRENT_BINARY_DIR}/consumer-package/output.txt
+              -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/compare_outputs.cmake)
+    set_tests_properties(consumer_outputs_agree PROPERTIES
+      FIXTURES_REQUIRED "strata_consumer_header_only;strata_consumer_precompiled")
+    list(APPEND _strata_integration_tests consumer_outputs_agree)
+  endif()
 endif()
 set_tests_properties(${_strata_integration_tests} PROPERTIES
   LABELS integration TIMEOUT 900)

@@ -25,6 +25,7 @@ namespace {
 
 struct CeilingArgs {
   std::string ev;
+  std::string probe_kind = "linear";
   geolam::BowlProbeOptions probe;
   int trials = 100;
   std::string task = "calibrated";
@@ -33,15 +34,19 @@ struct CeilingArgs {
 
 void run_ceiling(const CeilingArgs& a) {
   a.run.apply();
+  geolam::BowlProbeOptions po = a.probe;
+  po.kind = geolam::bowl_probe_kind_from_string(a.probe_kind);
   const auto t0 = std::chrono::steady_clock::now();
-  const geolam::BowlProbe probe = geolam::BowlProbe::fit(geolam::load_frame_autoencoder(a.ev), a.probe);
+  const geolam::BowlProbe probe = geolam::BowlProbe::fit(geolam::load_frame_autoencoder(a.ev), po);
   const double fit_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   geolam::RobotPhysics physics;
   physics.variant = geolam::task_variant_from_string(a.task);
   geolam::FrameOptions frames;
   frames.width = frames.height = probe.size();
-  std::printf("probe: %d layouts x %d frames, ridge %g, fitted in %.1f s; task %s, %d trials per domain\n\n",
-              a.probe.layouts, a.probe.frames_per_layout, a.probe.ridge, fit_s, a.task.c_str(), a.trials);
+  std::printf("probe: %s, %d layouts x %d frames, ridge %g", geolam::to_string(po.kind), po.layouts,
+              po.frames_per_layout, po.ridge);
+  if (po.kind == geolam::BowlProbeKind::Kernel) std::printf(", width %g median distances", po.width_scale);
+  std::printf(", fitted in %.1f s; task %s, %d trials per domain\n\n", fit_s, a.task.c_str(), a.trials);
   std::printf("| domain | probe error at the start, x / y (cm, RMS) | success | rate | Wilson 95 %% | grasped |\n"
               "|---|---|---|---|---|---|\n");
   geolam::PerceptionCeilingPolicy ceiling(probe);
@@ -67,7 +72,7 @@ const geolam::cli::RegisterCommand register_ceiling{55, [](CLI::App& app) {
   auto args = std::make_shared<CeilingArgs>();
   using geolam::cli::at_least;
   CLI::App* sub = app.add_subcommand(
-      "ceiling", "The perception ceiling: a ridge probe from E_v tokens to the bowl's position driving the expert");
+      "ceiling", "The perception ceiling: a probe from E_v tokens to the bowl's position driving the expert");
   sub->add_option("--ev", args->ev, "E_v weights (geolam_wam encoder)")->required()->check(CLI::ExistingFile);
   sub->add_option("--layouts", args->probe.layouts, "Layouts of the probe's fitting set")
       ->check(at_least(2))
@@ -75,7 +80,15 @@ const geolam::cli::RegisterCommand register_ceiling{55, [](CLI::App& app) {
   sub->add_option("--frames-per-layout", args->probe.frames_per_layout, "Frames per layout, over the approach")
       ->check(at_least(1))
       ->capture_default_str();
-  sub->add_option("--ridge", args->probe.ridge, "L2 penalty on the standardized features")
+  sub->add_option("--probe", args->probe_kind,
+                  "linear: a ridge-regularized linear map; kernel: kernel ridge regression, Gaussian kernel")
+      ->check(CLI::IsMember({"linear", "kernel"}))
+      ->capture_default_str();
+  sub->add_option("--ridge", args->probe.ridge,
+                  "linear: L2 penalty on the weights; kernel: added to the kernel's diagonal per fitting frame")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--width", args->probe.width_scale, "kernel: the Gaussian's width in median feature distances")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   sub->add_option("--trials", args->trials, "Closed-loop trials per domain")->check(at_least(1))->capture_default_str();

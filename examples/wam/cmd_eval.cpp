@@ -20,6 +20,7 @@
 
 #include "geolam/cli/commands.hpp"
 #include "geolam/common/text_file.hpp"
+#include "geolam/wam/compare_records.hpp"
 #include "geolam/wam/wam_policy.hpp"
 #include "geolam/world/rollout.hpp"
 #include "wam_cli.hpp"
@@ -59,25 +60,24 @@ struct Row {
   geolam::EvalResult result;
 };
 
-std::string fixed(double v, int digits) {
-  if (!std::isfinite(v)) return "-";
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
-  return buf;
-}
+using geolam::compare_detail::failure_phases;
+using geolam::compare_detail::failures_to_json;
+using geolam::compare_detail::fixed;
 
 std::string markdown(const std::vector<Row>& rows) {
   std::ostringstream s;
   // Grasps and closest approach grade the policies a 0 % success rate cannot
   // tell apart (the capture funnel: 2.4 cm along the pads, about 3 cm across; strict: 1.2 cm).
-  s << "| policy | task | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) |\n"
-       "|---|---|---|---|---|---|---|---|---|\n";
+  s << "| policy | task | domain | success | rate | Wilson 95 % | mean time (s) | grasped | closest approach (cm) | "
+       "failed in reach / grasp / carry / place |\n"
+       "|---|---|---|---|---|---|---|---|---|---|\n";
   for (const Row& r : rows)
     s << "| " << r.policy << " | " << r.task << " | " << r.domain << " | " << r.result.successes << "/"
       << r.result.trials.size() << " | "
       << fixed(100 * r.result.success_rate, 0) << " % | [" << fixed(100 * r.result.ci95.lo, 0) << ", "
       << fixed(100 * r.result.ci95.hi, 0) << "] % | " << fixed(r.result.mean_time, 2) << " | " << r.result.grasps
-      << "/" << r.result.trials.size() << " | " << fixed(100 * r.result.mean_closest_approach, 1) << " |\n";
+      << "/" << r.result.trials.size() << " | " << fixed(100 * r.result.mean_closest_approach, 1) << " | "
+      << failure_phases(geolam::domain_outcome(r.result)) << " |\n";
   return s.str();
 }
 
@@ -151,7 +151,9 @@ void run_eval(const EvalArgs& a) {
                            // metres, over all trials
                            {"mean_closest_approach", std::isfinite(r.result.mean_closest_approach)
                                                          ? nlohmann::json(r.result.mean_closest_approach)
-                                                         : nlohmann::json()}});
+                                                         : nlohmann::json()},
+                           // failed trials by the phase they failed in
+                           {"failures", failures_to_json(geolam::domain_outcome(r.result))}});
     geolam::write_text_atomic(a.out, j.dump(2) + "\n");
     std::cerr << kWamProgram << " eval: wrote '" << a.out << "'\n";
   }

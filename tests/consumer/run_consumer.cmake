@@ -3,7 +3,6 @@
 #   -DCONSUMER_SOURCE_DIR -DCONSUMER_BINARY_DIR  -DINSTALL_PREFIX (package)
 #   -DPRECOMPILED=ON (link strata::precompiled: built from source in subdir and
 #     fetchcontent modes, the installed one in package mode)
-#   -DEXPECT_OUTPUT=<file> (the program must print exactly what this file holds)
 #   -DBUILD_TYPE -DGENERATOR -DMAKE_PROGRAM -DCXX_COMPILER -DCXX_LAUNCHER -DPREFIX_PATH
 # The program's output is left in <CONSUMER_BINARY_DIR>/output.txt.
 cmake_minimum_required(VERSION 3.21)
@@ -84,14 +83,4 @@ message("${_out}")
 file(WRITE "${CONSUMER_BINARY_DIR}/output.txt" "${_out}")
 if(NOT _rc EQUAL 0)
   message(FATAL_ERROR "consumer(${_name}): the program failed (${_rc})")
-endif()
-if(EXPECT_OUTPUT)
-  if(NOT EXISTS "${EXPECT_OUTPUT}")
-    message(FATAL_ERROR "consumer(${_name}): ${EXPECT_OUTPUT} to compare with does not exist")
-  endif()
-  file(READ "${EXPECT_OUTPUT}" _want)
-  if(NOT _out STREQUAL _want)
-    message(FATAL_ERROR "consumer(${_name}): the output differs from ${EXPECT_OUTPUT}:\n${_want}")
-  endif()
-  message(STATUS "consumer(${_name}): the output is the same as ${EXPECT_OUTPUT}")
 endif()

@@ -506,3 +506,55 @@ TEST(RobotConfig, JsonRoundTripsAndRejectsTypos) {
 }
 
 }  // namespace
+
+// A failed trial is filed under the phase it stopped in: a replay of the
+// expert's demonstration cut after the lift holds the bowl but never brings
+// it over the goal (carry); cut at the release it got there and never let go
+// (place); the zero policy never reaches the funnel (reach); the expert itself
+// fails nowhere.
+TEST(RobotRollout, FailuresAreFiledUnderThePhaseTheyStoppedIn) {
+  RobotEpisodeConfig c;
+  c.scene.task = 0;
+  const uint64_t seed = 21;
+  const geolam::RobotEpisode demo = geolam::run_expert_episode(c, seed);
+  ASSERT_TRUE(demo.success);
+  auto first = [&](RobotPhase p) {
+    for (std::size_t t = 0; t < demo.phases.size(); ++t)
+      if (demo.phases[t] == p) return t;
+    return demo.phases.size();
+  };
+  const std::size_t carry = first(RobotPhase::Carry), release = first(RobotPhase::Release);
+  ASSERT_LT(carry, release);
+  ASSERT_LT(release, demo.actions.size());
+  const std::vector<geolam::RobotScene> scene{{c.scene, seed}};
+  auto failures_of = [&](std::size_t cut) {
+    std::vector<Action> actions(demo.actions.begin(), demo.actions.begin() + static_cast<std::ptrdiff_t>(cut));
+    actions.resize(demo.actions.size() + 40, Action{Vec3::Zero(), 0.0});  // then hold still, closed
+    geolam::OpenLoopPolicy replay(actions);
+    return geolam::evaluate(replay, scene, 5, static_cast<int64_t>(actions.size()));
+  };
+  const geolam::EvalResult lifted = failures_of(carry);
+  ASSERT_EQ(lifted.successes, 0);
+  EXPECT_TRUE(lifted.trials[0].reached);
+  EXPECT_TRUE(lifted.trials[0].grasped);
+  EXPECT_FALSE(lifted.trials[0].carried);
+  EXPECT_EQ(lifted.trials[0].failed_in(), geolam::FailurePhase::Carry);
+  EXPECT_EQ(lifted.failures[static_cast<std::size_t>(geolam::FailurePhase::Carry)], 1);
+
+  const geolam::EvalResult over_goal = failures_of(release);
+  ASSERT_EQ(over_goal.successes, 0);
+  EXPECT_TRUE(over_goal.trials[0].carried);
+  EXPECT_EQ(over_goal.trials[0].failed_in(), geolam::FailurePhase::Place);
+  EXPECT_EQ(over_goal.failures[static_cast<std::size_t>(geolam::FailurePhase::Place)], 1);
+
+  const auto scenes = geolam::evaluation_scenes(Domain::InDomain, 10);
+  geolam::ZeroPolicy zero;
+  const geolam::EvalResult none = geolam::evaluate(zero, scenes, 5, 60);
+  EXPECT_EQ(none.failures[static_cast<std::size_t>(geolam::FailurePhase::Reach)], 10);
+  EXPECT_EQ(none.failures[static_cast<std::size_t>(geolam::FailurePhase::Grasp)], 0);
+  geolam::ExpertChunkPolicy expert;
+  const geolam::EvalResult all = geolam::evaluate(expert, scenes);
+  EXPECT_EQ(all.successes, 10);
+  for (int64_t f : all.failures) EXPECT_EQ(f, 0);
+  EXPECT_STREQ(geolam::to_string(geolam::FailurePhase::Grasp), "grasp");
+}

@@ -319,6 +319,10 @@ geolam::CompareRecord record(const std::string& row, uint64_t seed, int64_t id_o
           std::min<int64_t>(20, id_ok + 1), 0.010 + 0.002 * s};
   r.ood = {20, ood_ok, ood_ok / 20.0, geolam::wilson_interval(ood_ok, 20), ood_ok > 0 ? 6.0 : NAN,
            std::min<int64_t>(20, ood_ok + 1), 0.020 + 0.002 * s};
+  // Failure phases: every failed trial filed under "place".
+  r.id.failures = {0, 0, 0, 20 - id_ok};
+  r.ood.failures = {0, 0, 0, 20 - ood_ok};
+  r.id.failures_known = r.ood.failures_known = true;
   return r;
 }
 
@@ -394,7 +398,7 @@ TEST(WamCompare, TheTableRendersEveryRowPooledOverSeeds) {
   EXPECT_NE(md.find("(13/20)"), std::string::npos) << md;
   EXPECT_NE(md.find("0.2550 ± 0.0071"), std::string::npos) << md;
   EXPECT_NE(md.find("Closest approach ID / OOD (cm)"), std::string::npos) << md;
-  EXPECT_NE(md.find("| 39 / 37 | 1.1 / 2.1 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| 39 / 37 | 1.1 / 2.1 | 0 / 0 / 0 / 3 |"), std::string::npos) << md;  // failures summed over seeds
   // The closest approach pools as the mean over all trials: units weighted by their trials.
   geolam::CompareRecord fewer = record("expert", 1, 10, 20);
   fewer.id.trials = 10;
@@ -421,6 +425,8 @@ TEST(WamCompare, ARecordRoundTripsThroughItsResultFile) {
   EXPECT_EQ(back.ood.grasps, 1);
   EXPECT_DOUBLE_EQ(back.id.mean_closest_approach, 0.012);
   EXPECT_DOUBLE_EQ(back.ood.mean_closest_approach, 0.022);
+  EXPECT_TRUE(back.id.failures_known);
+  EXPECT_EQ(back.id.failures, r.id.failures);
 
   // A result.json from before the graded signals still loads, with them unknown,
   // and a row pooling it shows "—" for them rather than an undercount.
@@ -428,11 +434,13 @@ TEST(WamCompare, ARecordRoundTripsThroughItsResultFile) {
   for (const char* d : {"id", "ood"}) {
     old[d].erase("grasps");
     old[d].erase("mean_closest_approach");
+    old[d].erase("failures");
   }
   const geolam::CompareRecord legacy = geolam::compare_record_from_json(old);
   EXPECT_EQ(legacy.id.successes, 17);
   EXPECT_EQ(legacy.id.grasps, 0);
   EXPECT_TRUE(std::isnan(legacy.id.mean_closest_approach));
+  EXPECT_FALSE(legacy.id.failures_known);
   const std::vector<geolam::CompareSummary> mixed =
       geolam::summarize_compare({legacy, record("ours-pixel-lam", 2, 17, 0)});
   ASSERT_EQ(mixed.size(), 1u);
@@ -530,8 +538,22 @@ TEST(PerceptionCeiling, ProbeFitsItsLayoutsAndTheCeilingPlansWithItsEstimate) {
   ASSERT_EQ(chunk.shape(), expected.shape());
   EXPECT_EQ(std::memcmp(chunk.data(), expected.data(), sizeof(float) * static_cast<std::size_t>(chunk.numel())), 0);
 
+  // The kernel probe, nearly unregularized, interpolates its fitting frames too.
+  geolam::BowlProbeOptions k = o;
+  k.kind = geolam::BowlProbeKind::Kernel;
+  k.ridge = 1e-9;
+  const geolam::BowlProbe kernel = geolam::BowlProbe::fit(ev, k);
+  EXPECT_EQ(kernel.kind(), geolam::BowlProbeKind::Kernel);
+  const geolam::Vec3 kernel_estimate = kernel.predict(geolam::render(sim.state(), 32, 32).rgb);
+  EXPECT_LT((kernel_estimate - sim.bowl_position()).norm(), 0.01);
+  EXPECT_EQ(kernel_estimate.z(), 0.0);
+  EXPECT_EQ(geolam::bowl_probe_kind_from_string("kernel"), geolam::BowlProbeKind::Kernel);
+  EXPECT_THROW(geolam::bowl_probe_kind_from_string("mlp"), std::invalid_argument);
+
   o.layouts = 1;
   EXPECT_THROW(geolam::BowlProbe::fit(ev, o), std::invalid_argument);
+  k.width_scale = 0;
+  EXPECT_THROW(geolam::BowlProbe::fit(ev, k), std::invalid_argument);
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 // count, row 3's E_la hash differs from row 1's, every row met the same
 // scenes), and the summary table with Wilson 95 % intervals.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -67,6 +68,10 @@ struct DomainOutcome {
   // funnel's radii are 2.4 and about 3 cm). NaN: a record written before these were kept.
   int64_t grasps = 0;
   double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
+  // Failed trials by the phase they failed in (EvalResult::failures); false:
+  // a record written before these were kept.
+  std::array<int64_t, kFailurePhases> failures{};
+  bool failures_known = false;
 };
 
 inline DomainOutcome domain_outcome(const EvalResult& r) {
@@ -78,6 +83,8 @@ inline DomainOutcome domain_outcome(const EvalResult& r) {
   d.mean_time = r.mean_time;
   d.grasps = r.grasps;
   d.mean_closest_approach = r.mean_closest_approach;
+  d.failures = r.failures;
+  d.failures_known = true;
   return d;
 }
 
@@ -103,6 +110,14 @@ inline double number(const nlohmann::json& j, const char* key) {
   if (!j.contains(key) || j.at(key).is_null()) return std::numeric_limits<double>::quiet_NaN();
   return j.at(key).get<double>();
 }
+// {"reach": n, "grasp": n, "carry": n, "place": n}, or null when not known.
+inline nlohmann::json failures_to_json(const DomainOutcome& d) {
+  if (!d.failures_known) return nullptr;
+  nlohmann::json j = nlohmann::json::object();
+  for (int p = 0; p < kFailurePhases; ++p)
+    j[to_string(static_cast<FailurePhase>(p))] = d.failures[static_cast<std::size_t>(p)];
+  return j;
+}
 inline nlohmann::json to_json(const DomainOutcome& d) {
   return {{"trials", d.trials},
           {"successes", d.successes},
@@ -111,7 +126,8 @@ inline nlohmann::json to_json(const DomainOutcome& d) {
           {"ci95_hi", d.ci95.hi},
           {"mean_time", number(d.mean_time)},
           {"grasps", d.grasps},
-          {"mean_closest_approach", number(d.mean_closest_approach)}};
+          {"mean_closest_approach", number(d.mean_closest_approach)},
+          {"failures", failures_to_json(d)}};
 }
 inline DomainOutcome domain_from_json(const nlohmann::json& j) {
   DomainOutcome d;
@@ -126,6 +142,12 @@ inline DomainOutcome domain_from_json(const nlohmann::json& j) {
   // shows "—" for that domain rather than a grasp count of 0.
   d.grasps = j.contains("grasps") ? j.at("grasps").get<int64_t>() : 0;
   d.mean_closest_approach = number(j, "mean_closest_approach");
+  // Likewise the failure phases: absent or null in an older record.
+  if (j.contains("failures") && j.at("failures").is_object()) {
+    for (int p = 0; p < kFailurePhases; ++p)
+      d.failures[static_cast<std::size_t>(p)] = j.at("failures").at(to_string(static_cast<FailurePhase>(p))).get<int64_t>();
+    d.failures_known = true;
+  }
   return d;
 }
 
@@ -133,6 +155,16 @@ inline std::string minutes(double s) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.1f min", s / 60.0);
   return buf;
+}
+
+inline std::string fixed(double v, int digits);
+// "3 / 1 / 0 / 2": failed trials per phase, "—" when a pooled unit predates them.
+inline std::string failure_phases(const DomainOutcome& d) {
+  if (!d.failures_known) return "—";
+  std::string out;
+  for (int p = 0; p < kFailurePhases; ++p)
+    out.append(p > 0 ? " / " : "").append(std::to_string(d.failures[static_cast<std::size_t>(p)]));
+  return out;
 }
 
 inline std::string fixed(double v, int digits) {
@@ -265,7 +297,7 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
     s.row = spec.key;
     s.name = spec.name;
     double time_sum[2] = {0, 0}, approach_sum[2] = {0, 0};
-    bool approach_known[2] = {true, true};
+    bool approach_known[2] = {true, true}, failures_known[2] = {true, true};
     std::vector<double> mse, mean_mse;
     for (const CompareRecord& r : records) {
       if (r.row != spec.key) continue;
@@ -277,6 +309,9 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
         pooled[d]->successes += unit[d]->successes;
         if (unit[d]->successes > 0) time_sum[d] += unit[d]->mean_time * static_cast<double>(unit[d]->successes);
         pooled[d]->grasps += unit[d]->grasps;
+        for (int p = 0; p < kFailurePhases; ++p)
+          pooled[d]->failures[static_cast<std::size_t>(p)] += unit[d]->failures[static_cast<std::size_t>(p)];
+        failures_known[d] = failures_known[d] && unit[d]->failures_known;
         // The mean over all pooled trials: each unit's mean weighted by its trials.
         if (unit[d]->trials > 0) {
           if (std::isfinite(unit[d]->mean_closest_approach))
@@ -296,6 +331,7 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
       p.ci95 = wilson_interval(static_cast<long>(p.successes), static_cast<long>(p.trials));
       if (p.successes > 0) p.mean_time = time_sum[d] / static_cast<double>(p.successes);
       if (approach_known[d] && p.trials > 0) p.mean_closest_approach = approach_sum[d] / static_cast<double>(p.trials);
+      p.failures_known = failures_known[d];
     }
     if (!mse.empty()) {
       double m = 0, v = 0;
@@ -312,6 +348,7 @@ inline std::vector<CompareSummary> summarize_compare(const std::vector<CompareRe
 }
 
 inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
+  using compare_detail::failure_phases;
   using compare_detail::fixed;
   auto success = [](const DomainOutcome& d) {
     return fixed(100.0 * d.success_rate, 1) + " % [" + fixed(100.0 * d.ci95.lo, 1) + ", " +
@@ -323,7 +360,8 @@ inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
   };
   std::string md =
       "| Row | ID success [95 % CI] | OOD success [95 % CI] | ID time (s) | OOD time (s) | Grasps ID / OOD | "
-      "Closest approach ID / OOD (cm) | Open-loop action MSE | Seeds |\n|---|---|---|---|---|---|---|---|---|\n";
+      "Closest approach ID / OOD (cm) | ID failed in reach / grasp / carry / place | Open-loop action MSE | "
+      "Seeds |\n|---|---|---|---|---|---|---|---|---|---|\n";
   double mean_predictor = std::numeric_limits<double>::quiet_NaN();
   for (const CompareSummary& r : rows) {
     const std::string mse =
@@ -333,13 +371,15 @@ inline std::string compare_markdown(const std::vector<CompareSummary>& rows) {
     md += "| " + r.name + " | " + success(r.id) + " | " + success(r.ood) + " | " + fixed(r.id.mean_time, 2) + " | " +
           fixed(r.ood.mean_time, 2) + " | " + grasps(r.id) + " / " + grasps(r.ood) + " | " +
           fixed(100.0 * r.id.mean_closest_approach, 1) + " / " + fixed(100.0 * r.ood.mean_closest_approach, 1) +
-          " | " + mse + " | " + std::to_string(r.seeds) + " |\n";
+          " | " + failure_phases(r.id) + " | " + mse + " | " + std::to_string(r.seeds) + " |\n";
     if (std::isfinite(r.mean_predictor_mse)) mean_predictor = r.mean_predictor_mse;
   }
   md += "\nSuccess pooled over seeds with the Wilson 95 % interval; time: mean simulated seconds over successful "
         "trials; grasps: trials in which the bowl was held; closest approach: the least horizontal distance of the "
         "end effector to the bowl's axis before any grasp, mean over all trials (the capture funnel's radii are "
-        "2.4 cm along the pads and about 3 cm along the closing axis; 1.2 cm in the strict variant); open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
+        "2.4 cm along the pads and about 3 cm along the closing axis; 1.2 cm in the strict variant); failed in: "
+        "the failed ID trials by the phase they stopped in (never inside the capture funnel, never held the bowl, "
+        "never brought it over the goal, did not set it down); open-loop MSE: held-out clips, standardized actions, valid steps only (mean ± sd over seeds)";
   if (std::isfinite(mean_predictor)) md += "; the mean predictor's MSE on the same clips is " + fixed(mean_predictor, 4);
   return md + ".\n";
 }

@@ -22,6 +22,7 @@
 //   ZeroPolicy         the floor: all-zero actions;
 //   OpenLoopPolicy     a fixed action sequence (a blind replay of a demo).
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -80,6 +81,22 @@ struct FrameOptions {
   RenderOptions render;
 };
 
+// Where a failed trial stopped making progress, in the task's order: it never
+// had the end effector inside the capture funnel (reach), was there but never
+// held the bowl (grasp), held it but never brought it over the goal (carry),
+// or got it there and did not set it down and let go (place).
+enum class FailurePhase : int { Reach = 0, Grasp, Carry, Place };
+inline constexpr int kFailurePhases = 4;
+inline const char* to_string(FailurePhase p) {
+  switch (p) {
+    case FailurePhase::Reach: return "reach";
+    case FailurePhase::Grasp: return "grasp";
+    case FailurePhase::Carry: return "carry";
+    case FailurePhase::Place: return "place";
+  }
+  return "?";
+}
+
 struct TrialResult {
   RobotScene scene;
   bool success = false;
@@ -94,6 +111,19 @@ struct TrialResult {
   // implies closest_approach <= the funnel's wider radius); after a grasp the
   // bowl moves with the gripper and the distance says nothing.
   double closest_approach = std::numeric_limits<double>::quiet_NaN();
+  // The end effector was inside the capture funnel (RobotSim::funnel()) at
+  // some step before the grasp; a grasp implies it.
+  bool reached = false;
+  // While held, the bowl came within place_tolerance of the goal horizontally.
+  bool carried = false;
+
+  // The phase a failed trial failed in (meaningless for a success).
+  FailurePhase failed_in() const {
+    if (!reached) return FailurePhase::Reach;
+    if (!grasped) return FailurePhase::Grasp;
+    if (!carried) return FailurePhase::Carry;
+    return FailurePhase::Place;
+  }
 };
 
 struct EvalResult {
@@ -111,6 +141,9 @@ struct EvalResult {
   int64_t grasps = 0;
   double grasp_rate = 0.0;
   double mean_closest_approach = std::numeric_limits<double>::quiet_NaN();
+  // Failed trials by the phase they failed in (FailurePhase order): where a
+  // policy short of the ceiling loses its trials.
+  std::array<int64_t, kFailurePhases> failures{};
 };
 
 EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64_t execute_prefix = 5,
@@ -234,6 +267,9 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
         if (!trial.grasped) {
           trial.closest_approach = std::min(trial.closest_approach, approach());
           trial.grasped = sim.holding();
+          trial.reached = trial.reached || trial.grasped || sim.funnel().captures(sim.ee(), sim.bowl_position());
+        } else if (!trial.carried && sim.holding()) {
+          trial.carried = robot_detail::dist_xy(sim.bowl_position(), sim.goal()) <= sim.physics().place_tolerance;
         }
         if (sim.success()) {
           trial.success = true;
@@ -248,6 +284,7 @@ inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes
       time_sum += trial.time;
     }
     if (trial.grasped) ++r.grasps;
+    if (!trial.success) ++r.failures[static_cast<std::size_t>(trial.failed_in())];
     approach_sum += trial.closest_approach;
     r.trials.push_back(trial);
   }
