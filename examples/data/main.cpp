@@ -32,6 +32,7 @@
 #include "geolam/world/human.hpp"
 #include "geolam/world/frame_size.hpp"
 #include "geolam/world/robot.hpp"
+#include "geolam/world/rollout.hpp"
 #include "calibrate.hpp"
 #if defined(GEOLAM_HAVE_VIDEO)
 #include "from_videos.hpp"
@@ -105,8 +106,10 @@ int run_generate(const GenerateArgs& a) {
   std::vector<Job> jobs;
   for (int64_t i = 0; i < a.human; ++i)
     jobs.push_back({geolam::EpisodeKind::Human, i, episode_seed(a.seed, geolam::EpisodeKind::Human, i)});
-  for (int64_t i = 0; i < a.robot; ++i)
+  for (int64_t i = 0; i < a.robot; ++i) {
     jobs.push_back({geolam::EpisodeKind::Robot, i, episode_seed(a.seed, geolam::EpisodeKind::Robot, i)});
+    geolam::check_not_evaluation_scene(jobs.back().seed, "robot demonstration " + std::to_string(i));
+  }
 
   const auto n = static_cast<int64_t>(jobs.size());
   std::vector<geolam::ManifestEntry> entries(static_cast<std::size_t>(n));

@@ -46,6 +46,9 @@ void run_ceiling(const CeilingArgs& a) {
   std::printf("probe: %s, %d layouts x %d frames, ridge %g", geolam::to_string(po.kind), po.layouts,
               po.frames_per_layout, po.ridge);
   if (po.kind == geolam::BowlProbeKind::Kernel) std::printf(", width %g median distances", po.width_scale);
+  if (po.kind == geolam::BowlProbeKind::Mlp)
+    std::printf(", hidden %lld, lr %g, at most %lld epochs (patience %lld)", static_cast<long long>(po.hidden), po.lr,
+                static_cast<long long>(po.epochs), static_cast<long long>(po.patience));
   std::printf(", fitted in %.1f s; task %s, %d trials per domain\n\n", fit_s, a.task.c_str(), a.trials);
   std::printf("| domain | probe error at the start, x / y (cm, RMS) | success | rate | Wilson 95 %% | grasped |\n"
               "|---|---|---|---|---|---|\n");
@@ -81,16 +84,28 @@ const geolam::cli::RegisterCommand register_ceiling{55, [](CLI::App& app) {
       ->check(at_least(1))
       ->capture_default_str();
   sub->add_option("--probe", args->probe_kind,
-                  "linear: a ridge-regularized linear map; kernel: kernel ridge regression, Gaussian kernel")
-      ->check(CLI::IsMember({"linear", "kernel"}))
+                  "linear: a ridge-regularized linear map; kernel: kernel ridge regression, Gaussian kernel; mlp: a "
+                  "two-hidden-layer MLP trained with AdamW, early-stopped on a tenth of the layouts")
+      ->check(CLI::IsMember({"linear", "kernel", "mlp"}))
       ->capture_default_str();
   sub->add_option("--ridge", args->probe.ridge,
-                  "linear: L2 penalty on the weights; kernel: added to the kernel's diagonal per fitting frame")
+                  "linear: L2 penalty on the weights; kernel: added to the kernel's diagonal per fitting frame; mlp: "
+                  "AdamW's weight decay")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   sub->add_option("--width", args->probe.width_scale, "kernel: the Gaussian's width in median feature distances")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  sub->add_option("--hidden", args->probe.hidden, "mlp: width of both hidden layers")
+      ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--epochs", args->probe.epochs, "mlp: at most this many passes over the fitting frames")
+      ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--patience", args->probe.patience, "mlp: epochs without a better held-out error before it stops")
+      ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--lr", args->probe.lr, "mlp: AdamW's learning rate")->check(CLI::PositiveNumber)->capture_default_str();
   sub->add_option("--trials", args->trials, "Closed-loop trials per domain")->check(at_least(1))->capture_default_str();
   sub->add_option("--task", args->task, "Task variant: calibrated or strict")
       ->check(CLI::IsMember({"calibrated", "strict"}))

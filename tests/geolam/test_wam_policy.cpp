@@ -548,12 +548,68 @@ TEST(PerceptionCeiling, ProbeFitsItsLayoutsAndTheCeilingPlansWithItsEstimate) {
   EXPECT_LT((kernel_estimate - sim.bowl_position()).norm(), 0.01);
   EXPECT_EQ(kernel_estimate.z(), 0.0);
   EXPECT_EQ(geolam::bowl_probe_kind_from_string("kernel"), geolam::BowlProbeKind::Kernel);
-  EXPECT_THROW(geolam::bowl_probe_kind_from_string("mlp"), std::invalid_argument);
+  EXPECT_EQ(geolam::bowl_probe_kind_from_string("mlp"), geolam::BowlProbeKind::Mlp);
+  EXPECT_THROW(geolam::bowl_probe_kind_from_string("cnn"), std::invalid_argument);
 
   o.layouts = 1;
   EXPECT_THROW(geolam::BowlProbe::fit(ev, o), std::invalid_argument);
   k.width_scale = 0;
   EXPECT_THROW(geolam::BowlProbe::fit(ev, k), std::invalid_argument);
+}
+
+// The mlp probe learns its fitting layouts far better than the mean does,
+// keeps the weights of its best held-out epoch, and refits identically.
+TEST(PerceptionCeiling, MlpProbeLearnsItsLayoutsAndRefitsIdentically) {
+  strata::Generator gen(5);
+  auto ev = std::make_shared<geolam::FrameAutoencoder<float>>(policy_ev_config(), gen);
+  geolam::BowlProbeOptions o;
+  o.kind = geolam::BowlProbeKind::Mlp;
+  o.layouts = 40;  // 36 fitted, 4 held out for early stopping
+  o.frames_per_layout = 2;
+  o.hidden = 64;
+  o.epochs = 400;
+  o.patience = 400;  // every epoch runs: the fit is judged on the layouts it learned
+  o.lr = 3e-3;
+  o.ridge = 1e-6;
+  const geolam::BowlProbe a = geolam::BowlProbe::fit(ev, o), b = geolam::BowlProbe::fit(ev, o);
+  EXPECT_EQ(a.kind(), geolam::BowlProbeKind::Mlp);
+  double err = 0, spread = 0;
+  std::vector<geolam::Vec3> truth;
+  geolam::Vec3 mean = geolam::Vec3::Zero();
+  for (int i = 0; i < 36; ++i) {
+    geolam::RobotSceneConfig c;
+    c.task = i % geolam::kRobotTasks;
+    const geolam::RobotSim sim(c, geolam::BowlProbe::layout_seed(o, i));
+    const auto rgb = geolam::render(sim.state(), 32, 32).rgb;
+    const geolam::Vec3 pa = a.predict(rgb), pb = b.predict(rgb);
+    EXPECT_EQ(pa, pb) << "layout " << i;
+    EXPECT_EQ(pa.z(), 0.0);
+    geolam::Vec3 e = pa - sim.bowl_position();
+    e.z() = 0;
+    err += e.squaredNorm();
+    truth.push_back(sim.bowl_position());
+    mean += sim.bowl_position() / 36.0;
+  }
+  for (const geolam::Vec3& t : truth) spread += geolam::Vec3(t.x() - mean.x(), t.y() - mean.y(), 0).squaredNorm();
+  EXPECT_LT(err, 0.1 * spread);  // mean squared error under a tenth of the mean predictor's
+
+  o.layouts = 9;  // a tenth of 9 layouts is none: nothing to stop on
+  EXPECT_THROW(geolam::BowlProbe::fit(ev, o), std::invalid_argument);
+  o.layouts = 40;
+  o.hidden = 0;
+  EXPECT_THROW(geolam::BowlProbe::fit(ev, o), std::invalid_argument);
+}
+
+// Training and probe layouts are checked against every evaluation scene.
+TEST(PerceptionCeiling, EvaluationScenesAreDisjointFromFittingLayouts) {
+  for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
+    const auto scenes = geolam::evaluation_scenes(d, geolam::kMaxEvaluationScenes);
+    EXPECT_THROW(geolam::check_not_evaluation_scene(scenes[3].seed, "test"), std::runtime_error);
+    EXPECT_THROW(geolam::check_not_evaluation_scene(scenes.back().seed, "test"), std::runtime_error);
+  }
+  EXPECT_NO_THROW(geolam::check_not_evaluation_scene(geolam::BowlProbe::layout_seed({}, 0), "test"));
+  EXPECT_THROW(geolam::evaluation_scenes(geolam::Domain::InDomain, geolam::kMaxEvaluationScenes + 1),
+               std::runtime_error);
 }
 
 }  // namespace

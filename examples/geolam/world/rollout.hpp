@@ -28,6 +28,7 @@
 #include <cstdio>
 #include <limits>
 #include <memory>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -74,7 +75,16 @@ struct RobotScene {
 // The fixed scene lists of the closed-loop evaluation, n per domain (the paper
 // runs 20 ID and 20 OOD trials). Tasks alternate; OOD scenes alternate a novel
 // bowl and a novel table with distractors, in pairs so each meets both tasks.
+// At most kMaxEvaluationScenes per domain, so every training layout can be
+// checked against all of them (check_not_evaluation_scene).
 std::vector<RobotScene> evaluation_scenes(Domain domain, int n = 20, const RobotPhysics& physics = {});
+inline constexpr int kMaxEvaluationScenes = 1000;
+
+// Throws when `seed` is the layout seed of an evaluation scene (any domain,
+// any n up to kMaxEvaluationScenes): a layout that training or a probe's
+// fitting set uses must not be one the evaluation meets. A layout is a
+// function of its seed, so distinct seeds are distinct layouts.
+void check_not_evaluation_scene(uint64_t seed, const std::string& what);
 
 struct FrameOptions {
   int width = kFrameSize, height = kFrameSize;
@@ -213,7 +223,9 @@ inline void action_to_row(const Action& a, float* row) {
 // ---------------------------------------------------------------- inline definitions
 
 inline std::vector<RobotScene> evaluation_scenes(Domain domain, int n, const RobotPhysics& physics) {
-  if (n < 0) throw std::runtime_error("evaluation_scenes: n must be >= 0");
+  if (n < 0 || n > kMaxEvaluationScenes)
+    throw std::runtime_error("evaluation_scenes: n must be in [0, " + std::to_string(kMaxEvaluationScenes) + "], got " +
+                             std::to_string(n));
   // Seeds from their own stream, far from the dataset generator's.
   const uint64_t stream = domain == Domain::InDomain ? 0xE7A1'0001ull : 0xE7A1'0002ull;
   std::vector<RobotScene> out;
@@ -227,6 +239,18 @@ inline std::vector<RobotScene> evaluation_scenes(Domain domain, int n, const Rob
     out.push_back(s);
   }
   return out;
+}
+
+inline void check_not_evaluation_scene(uint64_t seed, const std::string& what) {
+  static const std::set<uint64_t> seeds = [] {
+    std::set<uint64_t> out;
+    for (Domain d : {Domain::InDomain, Domain::OutOfDomain})
+      for (const RobotScene& s : evaluation_scenes(d, kMaxEvaluationScenes)) out.insert(s.seed);
+    return out;
+  }();
+  if (seeds.count(seed) != 0)
+    throw std::runtime_error(what + ": layout seed " + std::to_string(seed) +
+                             " is an evaluation scene's; training and probe layouts must be disjoint from them");
 }
 
 inline EvalResult evaluate(Policy& policy, const std::vector<RobotScene>& scenes, int64_t execute_prefix,
