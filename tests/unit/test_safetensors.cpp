@@ -20,6 +20,9 @@ using io::TensorEntry;
 
 namespace {
 
+// The reference writer's bytes exactly: no checksum entries.
+const io::WriteOptions kReference{.checksums = false};
+
 std::string bytes_of(std::initializer_list<int> v) {
   std::string s;
   for (int b : v) s += static_cast<char>(b);
@@ -76,9 +79,9 @@ TEST(Safetensors, GoldenBytesWrite) {
       TensorEntry::from("w", from_vector<float>({1.0f, -2.0f}, {2})),
       TensorEntry::from("idx", from_vector<int64_t>({5}, {1})),
   };
-  EXPECT_EQ(io::serialize_safetensors(e, {{"format", "pt"}, {"epoch", "3"}}), golden_file());
+  EXPECT_EQ(io::serialize_safetensors(e, {{"format", "pt"}, {"epoch", "3"}}, kReference), golden_file());
   auto dir = temp_dir();
-  io::save_safetensors((dir / "g.safetensors").string(), e, {{"format", "pt"}, {"epoch", "3"}});
+  io::save_safetensors((dir / "g.safetensors").string(), e, {{"format", "pt"}, {"epoch", "3"}}, kReference);
   EXPECT_EQ(io::read_file((dir / "g.safetensors").string()), golden_file());
   std::filesystem::remove_all(dir);
 }
@@ -90,13 +93,13 @@ TEST(Safetensors, MatchesReferenceTestVectors) {
   std::string expect1 =
       bytes_of({64, 0, 0, 0, 0, 0, 0, 0}) + "{\"attn.0\":{\"dtype\":\"F32\",\"shape\":[1,2,3],\"data_offsets\":[0,24]}}" +
       bytes_of({0, 0, 0, 0, 0, 0, 128, 63, 0, 0, 0, 64, 0, 0, 64, 64, 0, 0, 128, 64, 0, 0, 160, 64});
-  EXPECT_EQ(io::serialize_safetensors({TensorEntry::from("attn.0", x)}), expect1);
+  EXPECT_EQ(io::serialize_safetensors({TensorEntry::from("attn.0", x)}, {}, kReference), expect1);
   std::string expect2 = bytes_of({72, 0, 0, 0, 0, 0, 0, 0}) +
                         "{\"attn0\":{\"dtype\":\"F32\",\"shape\":[1,1,2,3],\"data_offsets\":[0,24]}}       " +
                         bytes_of({0, 0, 0, 0, 0, 0, 128, 63, 0, 0, 0, 64, 0, 0, 64, 64, 0, 0, 128, 64, 0, 0, 160, 64});
-  EXPECT_EQ(io::serialize_safetensors({TensorEntry::from("attn0", x.reshape({1, 1, 2, 3}))}), expect2);
-  EXPECT_EQ(io::serialize_safetensors({}), bytes_of({8, 0, 0, 0, 0, 0, 0, 0}) + "{}      ");
-  EXPECT_EQ(io::serialize_safetensors({}, {{"framework", "pt"}}),
+  EXPECT_EQ(io::serialize_safetensors({TensorEntry::from("attn0", x.reshape({1, 1, 2, 3}))}, {}, kReference), expect2);
+  EXPECT_EQ(io::serialize_safetensors({}, {}, kReference), bytes_of({8, 0, 0, 0, 0, 0, 0, 0}) + "{}      ");
+  EXPECT_EQ(io::serialize_safetensors({}, {{"framework", "pt"}}, kReference),
             bytes_of({40, 0, 0, 0, 0, 0, 0, 0}) + "{\"__metadata__\":{\"framework\":\"pt\"}}     ");
   for (const auto& s : {expect1, expect2}) {
     auto f = SafetensorsFile::from_bytes(s);
@@ -273,7 +276,8 @@ TEST(Safetensors, MisalignedViewIsRefusedButGetCopies) {
 }
 
 TEST(Safetensors, BoolBytesOtherThanZeroOrOneAreRejected) {
-  auto s = io::serialize_safetensors({TensorEntry::from("m", from_vector<bool>({true, false}, {2}))});
+  // Without checksums, so the reader's own check of the values is what refuses them.
+  auto s = io::serialize_safetensors({TensorEntry::from("m", from_vector<bool>({true, false}, {2}))}, {}, kReference);
   s[s.size() - 1] = '\x02';
   auto f = SafetensorsFile::from_bytes(s);
   EXPECT_THROW(f.get<bool>("m"), IoError);

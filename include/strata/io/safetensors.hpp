@@ -22,6 +22,17 @@
 /// One deliberate choice where the reference has none: metadata keys are
 /// written sorted (the reference's HashMap order is unspecified).
 ///
+/// Checksums. Unless WriteOptions::checksums is false, the writer adds two
+/// metadata entries (CRC32C, crc32c.hpp, as 8 lowercase hex digits):
+///   "strata.crc32c.tensors"  each tensor's data, comma-separated, tensors in
+///                            name order (keys());
+///   "strata.crc32c.header"   the 8-byte length prefix and the padded header,
+///                            computed with this entry's value "00000000".
+/// Any reader of safetensors still reads such a file (they are metadata).
+/// SafetensorsFile checks both when they are present, by default before
+/// anything is read; a file without them (PyTorch's, or ours written without)
+/// opens unchecked. The two keys are reserved and do not appear in metadata().
+///
 /// The reader treats every byte as hostile: each way a file can be wrong is an
 /// IoError saying what is wrong, before anything is allocated from its numbers
 /// (the header is checked as it streams by: safetensors_header.hpp).
@@ -43,6 +54,7 @@
 #include "../core/error.hpp"
 #include "../core/shape.hpp"
 #include "../ops/tensor_ops.hpp"
+#include "crc32c.hpp"
 #include "file.hpp"
 #include "file_dtype.hpp"
 #include "safetensors_header.hpp"
@@ -51,6 +63,24 @@ namespace strata::io {
 
 /// Largest header the reader accepts (the reference's limit).
 inline constexpr uint64_t kSafetensorsMaxHeader = 100'000'000;
+
+/// The metadata keys of the checksums (reserved).
+inline constexpr const char* kCrc32cHeaderKey = "strata.crc32c.header";
+inline constexpr const char* kCrc32cTensorsKey = "strata.crc32c.tensors";
+
+/// How a file is written.
+struct WriteOptions {
+  bool checksums = true;  ///< add the CRC32C entries; false writes the reference's bytes exactly
+};
+
+/// How a file is read.
+struct ReadOptions {
+  /// Check the checksums a file carries when it is opened. false skips the
+  /// data's (the header's is always checked: it costs one pass over the
+  /// header): for large files mapped to be read in part, at the risk of
+  /// reading corrupt data.
+  bool verify = true;
+};
 
 /// A tensor for the writer, type-erased: name, dtype, shape and its row-major
 /// bytes. `keep` owns whatever `bytes` points into.
@@ -189,35 +219,70 @@ inline std::string le_u64(uint64_t v) {
   return s;
 }
 
+// The header's checksum entry as it appears in the header's bytes, with the
+// given value. Its value is 8 hex digits and its key needs no escaping, so
+// this byte string occurs exactly there: anywhere else in the header, inside
+// a JSON string, its quotes would be escaped.
+inline std::string crc32c_header_entry(std::string_view value) {
+  return strata::detail::cat('"', kCrc32cHeaderKey, "\":\"", value, '"');
+}
+
+// The prefix and header with the checksum entries filled in.
+inline Prepared prepare_checked(const std::vector<TensorEntry>& entries, Metadata metadata, const WriteOptions& o) {
+  if (!o.checksums) return prepare_safetensors(entries, metadata);
+  for (const char* k : {kCrc32cHeaderKey, kCrc32cTensorsKey})
+    check<ValueError>(metadata.count(k) == 0, "save_safetensors: the metadata key '", k,
+                      "' is reserved for the file's checksums");
+  std::vector<const TensorEntry*> by_name;
+  for (const auto& e : entries) by_name.push_back(&e);
+  std::sort(by_name.begin(), by_name.end(), [](const TensorEntry* a, const TensorEntry* b) { return a->name < b->name; });
+  std::string list;
+  for (const TensorEntry* e : by_name) {
+    if (!list.empty()) list += ',';
+    list += crc32c_hex(crc32c(e->bytes));
+  }
+  metadata[kCrc32cTensorsKey] = list;
+  metadata[kCrc32cHeaderKey] = "00000000";
+  Prepared p = prepare_safetensors(entries, metadata);
+  const std::string blank = crc32c_header_entry("00000000");
+  const std::size_t at = p.header.find(blank);
+  check<ValueError>(at != std::string::npos, "save_safetensors: internal error: the checksum entry is missing");
+  const uint32_t crc = crc32c(p.header, crc32c(le_u64(p.header.size())));
+  p.header.replace(at, blank.size(), crc32c_header_entry(crc32c_hex(crc)));
+  return p;
+}
+
 }  // namespace detail
 
 /// Writes the file's bytes through `w` (checkpoints pass a temp file they sync and rename).
-inline void write_safetensors(FileWriter& w, const std::vector<TensorEntry>& entries, const Metadata& metadata = {}) {
-  auto p = detail::prepare_safetensors(entries, metadata);
+inline void write_safetensors(FileWriter& w, const std::vector<TensorEntry>& entries, const Metadata& metadata = {},
+                              const WriteOptions& options = {}) {
+  auto p = detail::prepare_checked(entries, metadata, options);
   w.write(detail::le_u64(p.header.size()));
   w.write(p.header);
   for (const TensorEntry* e : p.order) w.write(e->bytes);
 }
 
-inline std::string serialize_safetensors(const std::vector<TensorEntry>& entries, const Metadata& metadata = {}) {
-  auto p = detail::prepare_safetensors(entries, metadata);
+inline std::string serialize_safetensors(const std::vector<TensorEntry>& entries, const Metadata& metadata = {},
+                                         const WriteOptions& options = {}) {
+  auto p = detail::prepare_checked(entries, metadata, options);
   std::string out = detail::le_u64(p.header.size()) + p.header;
   for (const TensorEntry* e : p.order) out.append(reinterpret_cast<const char*>(e->bytes.data()), e->bytes.size());
   return out;
 }
 
 inline void save_safetensors(const std::string& path, const std::vector<TensorEntry>& entries,
-                             const Metadata& metadata = {}) {
+                             const Metadata& metadata = {}, const WriteOptions& options = {}) {
   FileWriter w(path);
-  write_safetensors(w, entries, metadata);
+  write_safetensors(w, entries, metadata, options);
   w.close();
 }
 
 /// A module's state_dict() (or any named tensors of one type).
 template <Element T>
 void save_safetensors(const std::string& path, const std::vector<std::pair<std::string, Tensor<T>>>& named,
-                      const Metadata& metadata = {}) {
-  save_safetensors(path, to_entries(named), metadata);
+                      const Metadata& metadata = {}, const WriteOptions& options = {}) {
+  save_safetensors(path, to_entries(named), metadata, options);
 }
 
 /// A parsed safetensors file. Views it hands out share ownership of the bytes,
@@ -225,17 +290,30 @@ void save_safetensors(const std::string& path, const std::vector<std::pair<std::
 class SafetensorsFile {
  public:
   /// Maps the file (copy-on-write: views may be modified in place; the file never changes).
-  explicit SafetensorsFile(const std::string& path) : path_(path) {
+  explicit SafetensorsFile(const std::string& path, const ReadOptions& options = {}) : path_(path) {
     auto m = std::make_shared<MappedFile>(path, MappedFile::Access::copy_on_write);
     base_ = m->mutable_data();
     size_ = m->size();
     owner_ = std::move(m);
-    parse();
+    parse(options);
   }
   /// Parses bytes held in memory (the fuzzer and tests use this).
-  static SafetensorsFile from_bytes(std::string bytes, std::string name = "<memory>") {
+  static SafetensorsFile from_bytes(std::string bytes, std::string name = "<memory>", const ReadOptions& options = {}) {
     auto s = std::make_shared<std::string>(std::move(bytes));
-    return SafetensorsFile(s, reinterpret_cast<std::byte*>(s->data()), s->size(), std::move(name));
+    return SafetensorsFile(s, reinterpret_cast<std::byte*>(s->data()), s->size(), std::move(name), options);
+  }
+
+  /// Whether the file carries checksums (and so was checked when opened).
+  bool has_checksums() const { return checked_header_; }
+  /// Checks every tensor's data against its checksum now (after opening with
+  /// ReadOptions::verify false); an IoError names the first that differs.
+  void verify() const {
+    for (const auto& [name, crc] : tensor_crc_) {
+      const uint32_t got = crc32c(bytes(name));
+      if (got != crc)
+        fail("tensor ", quote_untrusted(name), ": its data does not match its checksum (stored ", crc32c_hex(crc),
+             ", computed ", crc32c_hex(got), "): the file is corrupt");
+    }
   }
 
   const std::string& path() const { return path_; }
@@ -326,9 +404,10 @@ class SafetensorsFile {
   }
 
  private:
-  SafetensorsFile(std::shared_ptr<void> owner, std::byte* base, std::size_t size, std::string name)
+  SafetensorsFile(std::shared_ptr<void> owner, std::byte* base, std::size_t size, std::string name,
+                  const ReadOptions& options)
       : path_(std::move(name)), owner_(std::move(owner)), base_(base), size_(size) {
-    parse();
+    parse(options);
   }
 
   std::string what(const std::string& name) const {
@@ -345,7 +424,7 @@ class SafetensorsFile {
     throw IoError(strata::detail::cat("safetensors: '", path_, "': ", std::forward<A>(a)...));
   }
 
-  void parse() {
+  void parse(const ReadOptions& options) {
     if (size_ < 8) fail("the file is ", size_, " bytes, shorter than the 8-byte header length");
     uint64_t n = 0;
     for (int i = 7; i >= 0; --i) n = (n << 8) | static_cast<uint8_t>(base_[i]);
@@ -395,6 +474,58 @@ class SafetensorsFile {
     if (at != buffer)
       fail("the data buffer has ", buffer - at, " bytes after the last tensor (ends at ", at, " of ", buffer,
            ") that belong to no tensor");
+    check_checksums(std::string_view(hb, static_cast<std::size_t>(n)));
+    if (options.verify) verify();
+  }
+
+  static bool parse_hex(std::string_view s, uint32_t& out) {
+    if (s.size() != 8) return false;
+    out = 0;
+    for (char c : s) {
+      const int d = c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : -1;
+      if (d < 0) return false;
+      out = (out << 4) | static_cast<uint32_t>(d);
+    }
+    return true;
+  }
+
+  // The header's checksum now, the tensors' stored ones kept for verify();
+  // both entries leave metadata_.
+  void check_checksums(std::string_view header) {
+    const auto h = metadata_.find(kCrc32cHeaderKey), t = metadata_.find(kCrc32cTensorsKey);
+    if (h == metadata_.end() && t == metadata_.end()) return;  // written without checksums
+    if (h == metadata_.end() || t == metadata_.end())
+      fail("the header has '", h == metadata_.end() ? kCrc32cTensorsKey : kCrc32cHeaderKey, "' but not '",
+           h == metadata_.end() ? kCrc32cHeaderKey : kCrc32cTensorsKey, "': the file is corrupt");
+    uint32_t stored = 0;
+    if (!parse_hex(h->second, stored))
+      fail("the header checksum ", quote_untrusted(h->second), " is not 8 lowercase hex digits: the file is corrupt");
+    std::string blanked(header);
+    const std::string entry = detail::crc32c_header_entry(h->second);
+    const std::size_t at = blanked.find(entry);
+    if (at == std::string::npos) fail("the header checksum entry is not where it is written: the file is corrupt");
+    blanked.replace(at, entry.size(), detail::crc32c_header_entry("00000000"));
+    const uint32_t got = crc32c(blanked, crc32c(std::span<const std::byte>(base_, 8)));
+    if (got != stored)
+      fail("the header does not match its checksum (stored ", h->second, ", computed ", crc32c_hex(got),
+           "): the file is corrupt");
+    checked_header_ = true;
+    std::vector<uint32_t> crcs;
+    const std::string& list = t->second;
+    for (std::size_t b = 0; b <= list.size() && !list.empty();) {
+      const std::size_t e = std::min(list.find(',', b), list.size());
+      uint32_t v = 0;
+      if (!parse_hex(std::string_view(list).substr(b, e - b), v))
+        fail("the tensor checksums are not comma-separated 8-digit hex numbers: the file is corrupt");
+      crcs.push_back(v);
+      b = e + 1;
+    }
+    if (crcs.size() != tensors_.size())
+      fail("the header lists ", crcs.size(), " tensor checksums for ", tensors_.size(), " tensors: the file is corrupt");
+    std::size_t i = 0;
+    for (const auto& kv : tensors_) tensor_crc_.emplace_back(kv.first, crcs[i++]);
+    metadata_.erase(kCrc32cHeaderKey);
+    metadata_.erase(kCrc32cTensorsKey);
   }
 
   std::string path_;
@@ -404,6 +535,8 @@ class SafetensorsFile {
   std::size_t size_ = 0;
   std::map<std::string, SafetensorsInfo> tensors_;
   Metadata metadata_;
+  std::vector<std::pair<std::string, uint32_t>> tensor_crc_;  // stored data checksums, in name order
+  bool checked_header_ = false;
 };
 
 /// Every tensor of a file converted to T (names as saved: a module's state_dict names).
