@@ -10,6 +10,7 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
@@ -176,27 +177,48 @@ TEST(TrainLoop, EvaluatesAndCheckpointsWhereTheOptionsSay) {
   fs::remove_all(d);
 }
 
-TEST(TrainLoop, ACorruptNewestCheckpointIsSkippedByNameAndTheOlderOneResumesBitwise) {
-  const fs::path d = fresh_dir("corrupt"), ref = fresh_dir("corrupt-ref");
-  run({.dir = d, .steps = 12, .checkpoint_every = 4, .raise_at = 9});  // checkpoints 4, 8, 9
+// Checkpoints at 4, 8 and 9; `corrupt` damages the newest; resume auto must
+// skip it, say why, and end bitwise equal to a run resumed from 8 on purpose.
+void expect_fallback_past_a_corrupt_newest(const std::string& name, const std::function<void(const std::string&)>& corrupt,
+                                           const std::string& reason) {
+  const fs::path d = fresh_dir(name), ref = fresh_dir(name + "-ref");
+  run({.dir = d, .steps = 12, .checkpoint_every = 4, .raise_at = 9});
   const io::CheckpointManager m((d / "checkpoints").string());
   ASSERT_EQ(m.steps(), (std::vector<int64_t>{4, 8, 9}));
-  // The reference resumes from step 8 on purpose.
   fs::create_directories(ref / "checkpoints");
   fs::copy_file(m.path_for(8), ref / "checkpoints" / fs::path(m.path_for(8)).filename());
   const Outcome on_purpose = run({.dir = ref, .resume = m.path_for(8), .checkpoint_every = 4});
-  // Flip a byte in the middle of the newest checkpoint's header: it no longer parses.
-  {
-    std::fstream f(m.path_for(9), std::ios::in | std::ios::out | std::ios::binary);
-    f.seekp(12);
-    f.put('\x01');
-  }
+  corrupt(m.path_for(9));
   const Outcome fallback = run({.dir = d, .resume = "auto", .checkpoint_every = 4});
   EXPECT_EQ(fallback.result.first_step, 8);
   EXPECT_NE(fallback.log.find("skipping checkpoint '" + m.path_for(9) + "'"), std::string::npos) << fallback.log;
+  EXPECT_NE(fallback.log.find(reason), std::string::npos) << fallback.log;
   EXPECT_EQ(fallback.params, on_purpose.params);
   fs::remove_all(d);
   fs::remove_all(ref);
+}
+
+void flip_byte(const std::string& path, std::streamoff at, char mask) {
+  std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+  if (at < 0) f.seekg(at, std::ios::end);
+  else f.seekg(at);
+  const std::streamoff pos = f.tellg();
+  char c = 0;
+  f.get(c);
+  f.seekp(pos);
+  f.put(static_cast<char>(c ^ mask));
+}
+
+TEST(TrainLoop, ACorruptNewestCheckpointIsSkippedByNameAndTheOlderOneResumesBitwise) {
+  // A byte in the middle of the header: it no longer parses.
+  expect_fallback_past_a_corrupt_newest("corrupt-header", [](const std::string& p) {
+    std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(12);
+    f.put('\x01');  // a control character inside a JSON string
+  }, "not valid JSON");
+  // One bit of the weights: the file parses, and only its checksum can tell.
+  expect_fallback_past_a_corrupt_newest("corrupt-data", [](const std::string& p) { flip_byte(p, -3, '\x01'); },
+                                        "does not match its checksum");
 }
 
 TEST(TrainLoop, RefusesAUsedFolderAnotherIdentityAndANonFiniteLoss) {
