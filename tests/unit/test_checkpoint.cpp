@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
+#include <set>
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
 
@@ -206,6 +207,39 @@ TEST(Checkpoint, KilledWriterLeavesTheLastGoodCheckpoint) {
     EXPECT_EQ(min(w).item(), static_cast<float>(step));
     EXPECT_EQ(max(w).item(), static_cast<float>(step));
   }
+  // The killed writers' temp files go with the next write, which leaves none of its own.
+  io::CheckpointManager m(dir.string(), 3);
+  io::CheckpointData d;
+  d.add<float>("model.", {{"w", full<float>({4}, 1.0f)}});
+  m.save(1000, d);
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp-"), std::string::npos) << e.path();
+  fs::remove_all(dir);
+}
+
+// Only temp files of this host whose writer is gone are removed.
+TEST(Checkpoint, StaleTempFilesOfDeadWritersOnThisHostAreRemoved) {
+  auto dir = fresh_dir("stale");
+  pid_t dead = fork();
+  ASSERT_GE(dead, 0);
+  if (dead == 0) _exit(0);
+  waitpid(dead, nullptr, 0);  // reaped: its pid names no process now
+  auto touch = [&](const std::string& name) { io::write_file((dir / name).string(), "x"); };
+  const std::string host = io::temp_host_name();
+  touch("a.safetensors.tmp-" + host + "-" + std::to_string(dead));                // dead writer here: removed
+  touch("b.safetensors.tmp-" + host + "-" + std::to_string(::getppid()));         // alive: kept
+  touch("c.safetensors.tmp-another-host-" + std::to_string(dead));                // another machine's: kept
+  touch("d.safetensors.tmp-" + host + "-12ab");                                   // not a pid: kept
+  touch("keep.safetensors");
+  EXPECT_EQ(io::temp_path_for(dir / "w.safetensors").filename().string(),
+            "w.safetensors.tmp-" + host + "-" + std::to_string(::getpid()));
+  io::save_safetensors_atomic((dir / "w.safetensors").string(), {io::TensorEntry::from("x", full<float>({2}, 1.0f))});
+  std::set<std::string> left;
+  for (const auto& e : fs::directory_iterator(dir)) left.insert(e.path().filename().string());
+  EXPECT_EQ(left, (std::set<std::string>{"b.safetensors.tmp-" + host + "-" + std::to_string(::getppid()),
+                                         "c.safetensors.tmp-another-host-" + std::to_string(dead),
+                                         "d.safetensors.tmp-" + host + "-12ab", "keep.safetensors", "w.safetensors"}));
+  EXPECT_EQ(io::remove_stale_temp_files(dir / "no-such-folder"), 0);
   fs::remove_all(dir);
 }
 

@@ -8,7 +8,9 @@
 /// are flushed and fsync'ed, and the file is renamed over the target (an
 /// atomic step on POSIX), then the folder is fsync'ed so the rename itself
 /// survives a power cut. A process killed at any point leaves either the old
-/// checkpoint or the new one, never a torn file.
+/// checkpoint or the new one, never a torn file. The temp file is named for
+/// the writer's host and pid, and each write first removes the ones that dead
+/// writers on this host left in the folder (temp_file.hpp).
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -21,6 +23,7 @@
 #include <vector>
 
 #include "safetensors.hpp"
+#include "temp_file.hpp"
 
 namespace strata::io {
 
@@ -56,8 +59,8 @@ inline void save_safetensors_atomic(const std::string& path, const std::vector<T
   namespace fs = std::filesystem;
   fs::path target(path);
   fs::path dir = target.parent_path();
-  fs::path tmp = target;
-  tmp += ".tmp-" + std::to_string(::getpid());
+  const fs::path tmp = temp_path_for(target);
+  remove_stale_temp_files(dir);
   try {
     FileWriter w(tmp.string());
     write_safetensors(w, entries, metadata);
