@@ -3,7 +3,9 @@
 // latent tokens) and ours with the pixel-only LAM's Z*, trained on the same
 // cache with the same prior, steps and budget per seed, then the scripted
 // expert (ceiling) and the zero policy (floor), all on the same seeded ID and
-// OOD scenes. Resumable: rerun the same command after a stop or a crash.
+// OOD scenes; on request (--rows) the rows that bound the result: the
+// privileged-state rows (state-flow, state-mse) and the perception ceiling.
+// Resumable: rerun the same command after a stop or a crash.
 //
 //   geolam_wam compare --preset small --cache runs/cache.safetensors --prior runs/prior_small.safetensors
 //     --ev runs/ev.safetensors --out runs/compare_small
@@ -23,6 +25,7 @@ namespace {
 
 struct CompareArgs {
   geolam::CompareOptions o;
+  std::string probe_kind = "kernel";
   bool no_figures = false;
   geolam::cli::RunFlags run;
 };
@@ -32,6 +35,7 @@ void run_compare_cmd(CompareArgs a) {
   geolam::cli::apply_run_flags(a.run, o.train);
   a.run.apply();
   o.figures = !a.no_figures;
+  o.probe.kind = geolam::bowl_probe_kind_from_string(a.probe_kind);
   o.train.euler_steps = o.policy.euler_steps;  // the trainer's held-out evaluation integrates as deployed
   if (!o.ev.empty()) {
     const int size = static_cast<int>(geolam::load_frame_autoencoder(o.ev)->config().image_size);
@@ -61,8 +65,37 @@ const geolam::cli::RegisterCommand register_compare{80, [](CLI::App& app) {
   sub->add_option("--ev", o.ev, "The E_v the cache was built with (the policies encode frames with it)")
       ->check(CLI::ExistingFile);
   sub->add_option("--out", o.out, "Comparison folder (created)")->required();
-  sub->add_option("--rows", o.rows, "Rows to run, in table order (default: ours fast-wam ours-pixel-lam expert zero)")
-      ->check(CLI::IsMember({"ours", "fast-wam", "ours-pixel-lam", "expert", "zero"}));
+  sub->add_option("--rows", o.rows,
+                  "Rows to run, in table order (default: ours fast-wam ours-pixel-lam expert zero; also state-flow, "
+                  "state-mse: the privileged-state rows, and ceiling: the perception ceiling)")
+      ->delimiter(',')
+      ->check(CLI::IsMember(
+          {"ours", "fast-wam", "ours-pixel-lam", "state-flow", "state-mse", "ceiling", "expert", "zero"}));
+  sub->add_option("--data", o.data,
+                  "state rows: the dataset folder the cache was built from (default: the path the cache records)")
+      ->check(CLI::ExistingDirectory);
+  sub->add_option("--state-config", o.state_config,
+                  "state rows: JSON of WamConfig keys laid over the preset for their Action DiT, in place of "
+                  "--config (which the WAM rows keep)")
+      ->check(CLI::ExistingFile);
+  sub->add_option("--state-mlp-width", o.state_mlp_width, "state-mse: the MLP's hidden width")
+      ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--state-mlp-blocks", o.state_mlp_blocks, "state-mse: the MLP's residual blocks")
+      ->check(at_least(0))
+      ->capture_default_str();
+  sub->add_option("--probe", args->probe_kind, "ceiling: the probe, kernel or linear (perception_ceiling.hpp)")
+      ->check(CLI::IsMember({"linear", "kernel"}))
+      ->capture_default_str();
+  sub->add_option("--probe-layouts", o.probe.layouts, "ceiling: layouts of the probe's fitting set")
+      ->check(at_least(2))
+      ->capture_default_str();
+  sub->add_option("--probe-ridge", o.probe.ridge, "ceiling: the probe's ridge")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--probe-width", o.probe.width_scale, "ceiling (kernel): the Gaussian's width in median distances")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   sub->add_option("--seeds", o.seeds, "Seeds per trained row (default: 1 at tiny, 2 at small)")->check(at_least(1));
   sub->add_option("--first-seed", o.first_seed, "The first seed; row seeds are first, first+1, ...")
       ->check(unsigned_integer())

@@ -11,10 +11,13 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <map>
 #include <string>
 #include <system_error>
+#include <vector>
 
 #include "geolam/gfm/gfm_config.hpp"
+#include "strata/io.hpp"
 #include "strata/strata.hpp"
 
 namespace geolam::test {
@@ -84,6 +87,15 @@ std::string error_of(F&& f) {
 inline std::string read_bytes(const std::filesystem::path& p) {
   std::ifstream f(p, std::ios::binary);
   return std::string(std::istreambuf_iterator<char>(f), {});
+}
+
+// The float tensors of one section of a training checkpoint ("model.",
+// "ema.shadow.", "optim."), by name without the prefix.
+inline std::map<std::string, std::vector<float>> checkpoint_section(const std::string& checkpoint,
+                                                                    const std::string& prefix) {
+  std::map<std::string, std::vector<float>> out;
+  for (const auto& [name, t] : strata::io::CheckpointFile(checkpoint).section<float>(prefix)) out[name] = t.to_vector();
+  return out;
 }
 
 // A fresh folder <tmp>/geolam-<suite>-<pid>-<n>, removed with everything in it

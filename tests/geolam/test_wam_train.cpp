@@ -149,10 +149,7 @@ class WamTrainTest : public ::testing::Test {
     return o;
   }
   static std::map<std::string, std::vector<float>> section(const std::string& checkpoint, const std::string& prefix) {
-    std::map<std::string, std::vector<float>> out;
-    for (const auto& [name, t] : strata::io::CheckpointFile(checkpoint).section<float>(prefix))
-      out[name] = t.to_vector();
-    return out;
+    return geolam::test::checkpoint_section(checkpoint, prefix);
   }
 };
 fs::path WamTrainTest::root;

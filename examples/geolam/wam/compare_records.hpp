@@ -23,7 +23,11 @@ namespace geolam {
 
 // ---------------------------------------------------------------- rows
 
-enum class CompareRowKind { Wam, Expert, Zero };
+// Wam: a world-action model trained per seed; State: a state-conditioned
+// model (state_action_model.hpp) trained per seed on the same demos; Ceiling:
+// the perception ceiling (perception_ceiling.hpp), deterministic per E_v;
+// Expert and Zero: the reference policies.
+enum class CompareRowKind { Wam, Expert, Zero, State, Ceiling };
 
 struct CompareRowSpec {
   std::string key;   // folder name and --rows value
@@ -31,17 +35,28 @@ struct CompareRowSpec {
   CompareRowKind kind = CompareRowKind::Wam;
   std::string lam;   // the cache LAM of Z* (WAM rows); empty: the baseline without latent tokens
   bool latent = true;
+  std::string head;  // State rows: "flow" or "mse" (StateTrainOptions::head)
+  bool in_default = true;  // run when --rows is not given
 };
 
-// In table order. Rows 1 and 3 are "ours" and "ours-pixel-lam".
+// Rows trained per seed (the others are deterministic and run once).
+inline bool trained_per_seed(CompareRowKind k) { return k == CompareRowKind::Wam || k == CompareRowKind::State; }
+
+// In table order. Rows 1 and 3 are "ours" and "ours-pixel-lam". The rows
+// that bound the result (the privileged-state rows and the perception
+// ceiling) run only when named in --rows: the ceiling's probe alone takes
+// longer to fit than the demo's whole comparison.
 inline const std::vector<CompareRowSpec>& compare_rows() {
   using K = CompareRowKind;
   static const std::vector<CompareRowSpec> rows = {
-      {"ours", "Ours (GeoLAM Z*)", K::Wam, "geolam", true},
-      {"fast-wam", "Fast-WAM-style (no latent tokens)", K::Wam, "", false},
-      {"ours-pixel-lam", "Ours, pixel-only LAM Z*", K::Wam, "pixel", true},
-      {"expert", "Scripted expert (ceiling)", K::Expert, "", false},
-      {"zero", "Zero action (floor)", K::Zero, "", false},
+      {"ours", "Ours (GeoLAM Z*)", K::Wam, "geolam", true, "", true},
+      {"fast-wam", "Fast-WAM-style (no latent tokens)", K::Wam, "", false, "", true},
+      {"ours-pixel-lam", "Ours, pixel-only LAM Z*", K::Wam, "pixel", true, "", true},
+      {"state-flow", "Privileged state, flow head (imitation ceiling)", K::State, "", false, "flow", false},
+      {"state-mse", "Privileged state, MSE MLP (diagnostic)", K::State, "", false, "mse", false},
+      {"ceiling", "Perception ceiling (E_v probe, expert control)", K::Ceiling, "", false, "", false},
+      {"expert", "Scripted expert (ceiling)", K::Expert, "", false, "", true},
+      {"zero", "Zero action (floor)", K::Zero, "", false, "", true},
   };
   return rows;
 }

@@ -96,6 +96,35 @@ inline void check_consistent(const WamConfig& cfg, const WamClipSpec& spec, cons
                                      "the artifact names LAM '" + lam + "'");
 }
 
+// The tensors of a model file in two sections: "model.<name>" for each of
+// `model`'s state_dict entries (loaded into it) and "stats.<name>" for each
+// of `stats` (returned by name, without the prefix); read strictly
+// (module_file::read_tensors). Errors are prefixed by `where`.
+template <class Model>
+std::map<std::string, strata::Tensor<float>> read_model_and_stats(const strata::io::SafetensorsFile& file,
+                                                                  Model& model, const module_file::NamedTensors& stats,
+                                                                  const std::string& where,
+                                                                  const module_file::TensorRules& rules) {
+  module_file::NamedTensors expected;
+  for (const auto& [name, t] : model.state_dict()) expected.emplace_back("model." + name, t);
+  const std::size_t n_model = expected.size();
+  for (const auto& [name, t] : stats) expected.emplace_back("stats." + name, t);
+  const module_file::NamedTensors values = module_file::read_tensors(file, expected, where, rules);
+  strata::nn::StateDict<float> weights;
+  std::map<std::string, strata::Tensor<float>> out;
+  for (std::size_t i = 0; i < values.size(); ++i) {
+    if (i < n_model) weights.emplace_back(values[i].first.substr(6), values[i].second);  // drop "model."
+    else out[values[i].first.substr(6)] = values[i].second;                            // drop "stats."
+  }
+  try {
+    model.load_state_dict(weights);
+  } catch (const std::exception& e) {
+    const std::string m = e.what();
+    throw std::runtime_error(m.rfind(where, 0) == 0 ? m : where + m);
+  }
+  return out;
+}
+
 }  // namespace wam_artifact_detail
 
 // Writes the deployed model to `path` atomically (temp file, fsync, rename).
@@ -164,23 +193,13 @@ inline WamArtifact load_wam_artifact(const std::string& path) {
 
   strata::Generator gen(0);  // every value is overwritten below
   a.model = std::make_shared<WorldActionModel<float>>(cfg, gen);
-  module_file::NamedTensors expected;
-  for (const auto& [name, t] : a.model->state_dict()) expected.emplace_back("model." + name, t);
-  const std::size_t n_model = expected.size();
-  for (const auto& [name, t] : wam_artifact_detail::expected_stats(cfg)) expected.emplace_back("stats." + name, t);
   module_file::TensorRules rules;
   rules.shape_source = "the artifact's wam_config gives";
   rules.missing_hint = "expected shape";
   rules.unexpected_hint = "not part of a world-action model artifact of this config";
-  const module_file::NamedTensors values = module_file::read_tensors(file, expected, where, rules);
-  strata::nn::StateDict<float> weights;
-  std::map<std::string, strata::Tensor<float>> stats;
-  for (std::size_t i = 0; i < values.size(); ++i) {
-    if (i < n_model) weights.emplace_back(values[i].first.substr(6), values[i].second);  // drop "model."
-    else stats[values[i].first.substr(6)] = values[i].second;                            // drop "stats."
-  }
+  const std::map<std::string, strata::Tensor<float>> stats = wam_artifact_detail::read_model_and_stats(
+      file, *a.model, wam_artifact_detail::expected_stats(cfg), where, rules);
   try {
-    a.model->load_state_dict(weights);
     a.stats = WamStandardization::from_tensors(stats, cfg.latent, where);
   } catch (const std::exception& e) {
     const std::string m = e.what();

@@ -5,9 +5,16 @@
 //   ours             Z* from the full GeoLAM encoder (cache LAM "geolam")
 //   fast-wam         the Fast-WAM-style baseline: no latent tokens at all
 //   ours-pixel-lam   ours with Z* from the pixel-only LAM (cache LAM "pixel")
+//   state-flow       the imitation ceiling: the WAM's Action DiT flow head on
+//                    privileged state tokens instead of C^t (state_action_model.hpp),
+//                    trained per seed on the same demos with the same options
+//   state-mse        the same state through an MSE MLP (a diagnostic)
+//   ceiling          the perception ceiling: a probe from the same E_v tokens to
+//                    the bowl's position driving the expert (perception_ceiling.hpp)
 //   expert           the ceiling: the scripted expert through the same chunk /
 //                    replan interface (H = spec.horizon, execute spec.execute)
 //   zero             the floor: all-zero actions
+// The state rows and the ceiling run only when --rows names them.
 // Every WAM row is trained with train_wam (wam_trainer.hpp) per seed and
 // deployed as a WamPolicy (wam_policy.hpp) from its artifact and E_v alone.
 // Every row meets the same scenes: evaluation_scenes(ID, n) and
@@ -64,6 +71,10 @@
 #include "geolam/wam/compare_records.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
+#include "geolam/wam/perception_ceiling.hpp"
+#include "geolam/wam/privileged_state.hpp"
+#include "geolam/wam/state_policy.hpp"
+#include "geolam/wam/state_trainer.hpp"
 #include "geolam/wam/wam_artifact.hpp"
 #include "geolam/wam/wam_data.hpp"
 #include "geolam/wam/wam_eval.hpp"
@@ -86,7 +97,14 @@ struct CompareOptions {
   WamTrainOptions train;
   std::string ev;   // the E_v file the cache was built with (deployment needs it)
   std::string out;  // the comparison folder
-  std::vector<std::string> rows;  // keys in table order; empty: all five
+  std::vector<std::string> rows;  // keys in table order; empty: the default rows (CompareRowSpec::in_default)
+  std::string data;               // state rows: the dataset the cache was built from; empty: the cache's record
+  int64_t state_mlp_width = 256, state_mlp_blocks = 3;  // the state-mse row's MLP
+  // state rows: a JSON file of WamConfig keys laid over the preset for their
+  // Action DiT in place of train.config (the WAM rows keep train.config); empty: train.config
+  std::string state_config;
+  // The ceiling row's probe (the kernel probe of docs/geolam/calibration.md).
+  BowlProbeOptions probe{.layouts = 2000, .kind = BowlProbeKind::Kernel, .ridge = 1e-5, .width_scale = 0.5};
   int64_t seeds = -1;             // per WAM row; -1: 1 at tiny, 2 at small
   uint64_t first_seed = 0;
   int trials = -1;                // per domain; -1: 20 at tiny, 50 at small
@@ -102,7 +120,8 @@ struct CompareOptions {
   std::vector<std::string> resolved_rows() const {
     if (!rows.empty()) return rows;
     std::vector<std::string> all;
-    for (const CompareRowSpec& r : compare_rows()) all.push_back(r.key);
+    for (const CompareRowSpec& r : compare_rows())
+      if (r.in_default) all.push_back(r.key);
     return all;
   }
 
@@ -112,12 +131,16 @@ struct CompareOptions {
     };
     need(!out.empty(), "out (the comparison folder) is required");
     for (const std::string& k : rows) compare_row(k);  // throws for an unknown row
-    bool wam = false;
-    for (const std::string& k : resolved_rows()) wam = wam || compare_row(k).kind == CompareRowKind::Wam;
-    if (wam) {
-      need(!train.cache.empty(), "the feature cache (train.cache) is required for the WAM rows");
-      need(!ev.empty(), "the E_v file (ev) is required for the WAM rows");
+    for (const std::string& k : resolved_rows()) {
+      const CompareRowKind kind = compare_row(k).kind;
+      if (trained_per_seed(kind))
+        need(!train.cache.empty(), "the feature cache (train.cache) is required for row '" + k + "'");
+      if (kind == CompareRowKind::Wam || kind == CompareRowKind::Ceiling)
+        need(!ev.empty(), "the E_v file (ev) is required for row '" + k + "'");
     }
+    need(state_mlp_width >= 1 && state_mlp_blocks >= 0, "state_mlp_width must be >= 1 and state_mlp_blocks >= 0");
+    need(probe.layouts >= 2 && probe.frames_per_layout >= 1 && probe.ridge > 0 && probe.width_scale > 0,
+         "the probe needs layouts >= 2, frames_per_layout >= 1, ridge > 0 and width > 0");
     need(seeds == -1 || seeds >= 1, "seeds must be at least 1 (or -1 for the preset's)");
     need(trials == -1 || trials >= 1, "trials must be at least 1 (or -1 for the preset's)");
     need(max_steps >= 1, "max_steps must be at least 1");
@@ -154,7 +177,7 @@ class CompareRunner {
     id_ = evaluation_scenes(Domain::InDomain, o_.resolved_trials());
     ood_ = evaluation_scenes(Domain::OutOfDomain, o_.resolved_trials());
     for (const std::string& k : rows_) {
-      const int64_t n = compare_row(k).kind == CompareRowKind::Wam ? o_.resolved_seeds() : 1;
+      const int64_t n = trained_per_seed(compare_row(k).kind) ? o_.resolved_seeds() : 1;
       for (int64_t i = 0; i < n; ++i) units_.push_back({k, o_.first_seed + static_cast<uint64_t>(i)});
     }
   }
@@ -163,12 +186,18 @@ class CompareRunner {
     namespace fs = std::filesystem;
     start_ = std::chrono::steady_clock::now();
     fs::create_directories(o_.out);
-    bool any_wam = false;
-    for (const auto& u : units_) any_wam = any_wam || compare_row(u.first).kind == CompareRowKind::Wam;
-    if (any_wam) {
+    bool any_cache = false, any_ev = false;
+    for (const auto& u : units_) {
+      const CompareRowKind kind = compare_row(u.first).kind;
+      any_cache = any_cache || trained_per_seed(kind);
+      any_ev = any_ev || kind == CompareRowKind::Wam || kind == CompareRowKind::Ceiling;
+    }
+    if (any_cache) {
       cache_.emplace(FeatureCache::load(o_.train.cache));
       check_compare_cache(cache_->info(), rows_);
-      ev_ = load_frame_autoencoder(o_.ev);
+    }
+    if (any_ev) ev_ = load_frame_autoencoder(o_.ev);
+    if (any_cache && any_ev) {
       if (module_fingerprint(ev_->state_dict()) != cache_->info().ev_hash)
         throw std::runtime_error("compare: the E_v file '" + o_.ev + "' is not the one the feature cache '" +
                                  o_.train.cache + "' was built with (E_v hash " + cache_->info().ev_hash + ")");
@@ -225,6 +254,15 @@ class CompareRunner {
     r.seed = seed;
     if (spec.kind == CompareRowKind::Wam) {
       if (!train_unit(spec, seed, dir, index, r, result)) return std::nullopt;
+    } else if (spec.kind == CompareRowKind::State) {
+      if (!train_state_unit(spec, seed, dir, r, result)) return std::nullopt;
+    } else if (spec.kind == CompareRowKind::Ceiling) {
+      const auto t0 = Clock::now();
+      o_.log(key + ": fitting the " + std::string(to_string(o_.probe.kind)) + " probe on " +
+             std::to_string(o_.probe.layouts) + " layouts");
+      PerceptionCeilingPolicy p(BowlProbe::fit(ev_, o_.probe), o_.train.spec.horizon);
+      closed_loop(p, r);
+      r.eval_seconds = seconds_since(t0);
     } else {
       const auto t0 = Clock::now();
       std::unique_ptr<Policy> p;
@@ -249,6 +287,16 @@ class CompareRunner {
     r.replans = 0;
     for (const EvalResult* e : {&id, &ood})
       for (const TrialResult& t : e->trials) r.replans += t.replans;
+  }
+
+  // True when a signal stopped a unit's training (recorded in `result`, and said).
+  template <class TrainResult>
+  bool stopped(const TrainResult& tr, CompareResult& result) const {
+    if (!tr.stopped) return false;
+    result.stopped = true;
+    result.signal = tr.signal;
+    o_.log("training stopped by signal " + std::to_string(tr.signal) + "; run the same command again to continue");
+    return true;
   }
 
   // Train (or resume) the row, then evaluate it open and closed loop. False when stopped.
@@ -276,12 +324,7 @@ class CompareRunner {
     };
     o_.log(spec.key + " seed " + std::to_string(seed) + ": training in " + dir);
     const WamTrainResult tr = train_wam(t);
-    if (tr.stopped) {
-      result.stopped = true;
-      result.signal = tr.signal;
-      o_.log("training stopped by signal " + std::to_string(tr.signal) + "; run the same command again to continue");
-      return false;
-    }
+    if (stopped(tr, result)) return false;
     r.train_seconds = seconds_since(called);
     const auto t0 = Clock::now();
     const WamArtifact art = load_wam_artifact(tr.artifact);
@@ -316,6 +359,53 @@ class CompareRunner {
       fo.frames = o_.frames;
       save_rollout_strip((std::filesystem::path(dir) / "rollout.png").string(), policy, id_.front(), fo);
     }
+    r.eval_seconds = seconds_since(t0);
+    return true;
+  }
+
+  // A state row: trained with the WAM rows' options on the same demos and
+  // their privileged states (regenerated once per comparison), then
+  // evaluated open loop on the same held-out clips and closed loop. False when stopped.
+  bool train_state_unit(const CompareRowSpec& spec, uint64_t seed, const std::string& dir, CompareRecord& r,
+                        CompareResult& result) {
+    StateTrainOptions st;
+    st.train = o_.train;
+    st.train.out = dir;
+    st.train.seed = seed;
+    st.train.row = spec.key;
+    st.train.resume = "auto";
+    st.data = o_.data.empty() ? cache_->info().dataset : o_.data;
+    st.head = spec.head;
+    st.mlp_width = o_.state_mlp_width;
+    st.mlp_blocks = o_.state_mlp_blocks;
+    if (!o_.state_config.empty()) st.train.config = o_.state_config;
+    if (!states_) {
+      o_.log("regenerating the privileged states of the demos in '" + st.data + "'");
+      states_.emplace(privileged_states(*cache_, st.data));
+    }
+    st.states = &*states_;
+    const auto called = Clock::now();
+    o_.log(spec.key + " seed " + std::to_string(seed) + ": training in " + dir);
+    const StateTrainResult tr = train_state_policy(st);
+    if (stopped(tr, result)) return false;
+    r.train_seconds = seconds_since(called);
+    const auto t0 = Clock::now();
+    const StateArtifact art = load_state_artifact(tr.artifact);
+    if (art.model->config().head != spec.head)
+      throw std::runtime_error("compare: the artifact '" + tr.artifact + "' is not of row '" + spec.key +
+                               "'; remove its folder and rerun");
+    r.trained = true;
+    r.artifact = tr.artifact;
+    r.steps = tr.steps;
+    r.cache_hash = art.cache_hash;
+    const StateClipSource source(*cache_, *states_, art.spec, st.train.holdout_fraction, st.train.split_seed);
+    const StateEval e = evaluate_state_model(*art.model, source, source.held_out(), o_.eval_clips,
+                                             o_.policy.euler_steps, st.train.split_seed);
+    r.action_mse = e.action_mse;
+    r.mean_predictor_mse = e.mean_predictor_mse;
+    r.eval_clips = e.clips;
+    StatePolicy policy(art, {.euler_steps = o_.policy.euler_steps, .seed = seed});
+    closed_loop(policy, r);
     r.eval_seconds = seconds_since(t0);
     return true;
   }
@@ -421,6 +511,7 @@ class CompareRunner {
   std::vector<RobotScene> id_, ood_;
   std::optional<FeatureCache> cache_;
   std::shared_ptr<FrameAutoencoder<float>> ev_;
+  std::optional<std::vector<strata::Tensor<float>>> states_;  // the demos' privileged states (state rows)
   std::vector<CompareRecord> records_;
   Clock::time_point start_;
   bool projected_ = false;
