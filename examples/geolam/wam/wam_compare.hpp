@@ -204,7 +204,7 @@ class CompareRunner {
     }
     o_.log(std::to_string(units_.size()) + " units (" + std::to_string(rows_.size()) + " rows), " +
            std::to_string(id_.size()) + " ID + " + std::to_string(ood_.size()) + " OOD trials each, preset " +
-           o_.train.preset + ", " + std::to_string(o_.train.resolved_steps()) + " steps per WAM row");
+           o_.train.preset + ", " + std::to_string(o_.train.resolved_steps()) + " steps per trained row");
     CompareResult result;
     for (std::size_t i = 0; i < units_.size(); ++i) {
       const auto& [key, seed] = units_[i];
