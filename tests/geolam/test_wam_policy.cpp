@@ -392,8 +392,11 @@ TEST(WamCompare, TheTableRendersEveryRowPooledOverSeeds) {
   EXPECT_NEAR(s[0].ood.mean_closest_approach, 0.021, 1e-12);
   EXPECT_EQ(s[4].id.grasps, 1);
   const std::string md = geolam::compare_markdown(s);
-  for (const geolam::CompareRowSpec& r : geolam::compare_rows())  // the default rows (the others: test_state_model.cpp)
-    if (r.in_default) EXPECT_NE(md.find("| " + r.name + " |"), std::string::npos) << r.name << "\n" << md;
+  for (const geolam::CompareRowSpec& r : geolam::compare_rows()) {  // the default rows (the others: test_state_model.cpp)
+    if (r.in_default) {
+      EXPECT_NE(md.find("| " + r.name + " |"), std::string::npos) << r.name << "\n" << md;
+    }
+  }
   EXPECT_NE(md.find("(37/40)"), std::string::npos) << md;
   EXPECT_NE(md.find("(13/20)"), std::string::npos) << md;
   EXPECT_NE(md.find("0.2550 ± 0.0071"), std::string::npos) << md;
