@@ -25,7 +25,7 @@ namespace {
 
 struct CompareArgs {
   geolam::CompareOptions o;
-  std::string probe_kind = "kernel";
+  std::string probe_kind = "mlp";
   bool no_figures = false;
   geolam::cli::RunFlags run;
 };
@@ -84,13 +84,16 @@ const geolam::cli::RegisterCommand register_compare{80, [](CLI::App& app) {
   sub->add_option("--state-mlp-blocks", o.state_mlp_blocks, "state-mse: the MLP's residual blocks")
       ->check(at_least(0))
       ->capture_default_str();
-  sub->add_option("--probe", args->probe_kind, "ceiling: the probe, kernel or linear (perception_ceiling.hpp)")
-      ->check(CLI::IsMember({"linear", "kernel"}))
+  sub->add_option("--probe", args->probe_kind, "ceiling: the probe, mlp, kernel or linear (perception_ceiling.hpp)")
+      ->check(CLI::IsMember({"linear", "kernel", "mlp"}))
       ->capture_default_str();
   sub->add_option("--probe-layouts", o.probe.layouts, "ceiling: layouts of the probe's fitting set")
       ->check(at_least(2))
       ->capture_default_str();
-  sub->add_option("--probe-ridge", o.probe.ridge, "ceiling: the probe's ridge")
+  sub->add_option("--probe-frames", o.probe.frames_per_layout, "ceiling: fitting frames per layout, over the approach")
+      ->check(at_least(1))
+      ->capture_default_str();
+  sub->add_option("--probe-ridge", o.probe.ridge, "ceiling: the probe's ridge (mlp: AdamW's weight decay)")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   sub->add_option("--probe-width", o.probe.width_scale, "ceiling (kernel): the Gaussian's width in median distances")

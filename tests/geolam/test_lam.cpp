@@ -474,12 +474,16 @@ TEST(LatentActionEncoder, StrictLoadNamesWhatIsWrong) {
     strata::io::save_safetensors(bad.string(), entries, meta);
   };
 
-  // one flipped bit in the data: still valid safetensors, caught by the hash
+  // one flipped bit in the data: caught by the file's checksum, and, in a
+  // file written without checksums, by the encoder's content hash
   {
     std::ifstream in(good, std::ios::binary);
     std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     bytes[bytes.size() - 3] = static_cast<char>(bytes[bytes.size() - 3] ^ 0x10);
     std::ofstream(bad, std::ios::binary) << bytes;
+    EXPECT_NE(load_error(bad).find("does not match its checksum"), std::string::npos) << load_error(bad);
+    const auto flipped = strata::io::SafetensorsFile::from_bytes(bytes, "flipped", {.verify = false});
+    strata::io::save_safetensors(bad.string(), flipped.entries(), flipped.metadata(), {.checksums = false});
     EXPECT_NE(load_error(bad).find("content hash mismatch"), std::string::npos) << load_error(bad);
     bytes.resize(bytes.size() / 2);  // truncated
     std::ofstream(bad, std::ios::binary | std::ios::trunc) << bytes;

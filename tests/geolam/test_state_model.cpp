@@ -245,8 +245,9 @@ TEST(StateCompareRows, TheNewRowsAppearInTheTableButNotInTheDefaultSet) {
   EXPECT_EQ(compare_row("state-flow").kind, CompareRowKind::State);
   EXPECT_EQ(compare_row("state-mse").head, "mse");
   EXPECT_EQ(compare_row("ceiling").kind, CompareRowKind::Ceiling);
-  EXPECT_EQ(o.probe.kind, BowlProbeKind::Kernel);
+  EXPECT_EQ(o.probe.kind, BowlProbeKind::Mlp);  // the calibration's probe
   EXPECT_EQ(o.probe.layouts, 2000);
+  EXPECT_EQ(o.probe.frames_per_layout, 16);
 
   auto rec = [](const std::string& row, int64_t id) {
     CompareRecord r;

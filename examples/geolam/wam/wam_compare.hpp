@@ -103,8 +103,9 @@ struct CompareOptions {
   // state rows: a JSON file of WamConfig keys laid over the preset for their
   // Action DiT in place of train.config (the WAM rows keep train.config); empty: train.config
   std::string state_config;
-  // The ceiling row's probe (the kernel probe of docs/geolam/calibration.md).
-  BowlProbeOptions probe{.layouts = 2000, .kind = BowlProbeKind::Kernel, .ridge = 1e-5, .width_scale = 0.5};
+  // The ceiling row's probe: the calibration's (docs/geolam/calibration.md),
+  // the MLP on 2000 layouts × 16 frames that reads the bowl to 1–2 cm.
+  BowlProbeOptions probe{.layouts = 2000, .frames_per_layout = 16, .kind = BowlProbeKind::Mlp, .ridge = 1e-4};
   int64_t seeds = -1;             // per WAM row; -1: 1 at tiny, 2 at small
   uint64_t first_seed = 0;
   int trials = -1;                // per domain; -1: 20 at tiny, 50 at small
