@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/common/output_path.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "wam_cli.hpp"
 
@@ -37,7 +38,7 @@ std::pair<std::string, std::string> parse_lam(const std::string& s) {
 
 void run_cache(const CacheArgs& a) {
   using geolam::cli::kWamProgram;
-  geolam::cli::require_parent_folder(a.out, "--out");
+  geolam::check_output_file(a.out, "--out");
   a.run.apply();
   geolam::FeatureCacheBuildOptions o;
   o.k = a.k;

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/common/output_path.hpp"
 #include "geolam/wam/frame_autoencoder.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
 #include "geolam/wam/frame_autoencoder_train.hpp"
@@ -56,7 +57,7 @@ void run_encoder(const EncoderArgs& a) {
   if (a.seed) train.seed = *a.seed;
   model_cfg.validate();
   train.validate();
-  geolam::cli::require_parent_folder(a.out, "--out");
+  geolam::check_output_file(a.out, "--out");
   a.run.apply();
 
   strata::Generator init(train.seed);

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/common/output_path.hpp"
 #include "geolam/common/text_file.hpp"
 #include "geolam/wam/compare_records.hpp"
 #include "geolam/wam/wam_policy.hpp"
@@ -83,7 +84,7 @@ std::string markdown(const std::vector<Row>& rows) {
 
 void run_eval(const EvalArgs& a) {
   using geolam::cli::kWamProgram;
-  if (!a.out.empty()) geolam::cli::require_parent_folder(a.out, "--out");
+  if (!a.out.empty()) geolam::check_output_file(a.out, "--out");
   a.run.apply();
   std::unique_ptr<geolam::WamPolicy> wam =
       geolam::load_wam_policy(a.wam, a.ev, {.euler_steps = a.euler_steps, .seed = a.seed});

@@ -15,6 +15,7 @@
 #include <string>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/common/output_path.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/video_prior.hpp"
 #include "wam_cli.hpp"
@@ -30,7 +31,7 @@ struct PriorArgs {
 
 void run_prior(PriorArgs a) {
   using geolam::cli::kWamProgram;
-  geolam::cli::require_parent_folder(a.out, "--out");
+  geolam::check_output_file(a.out, "--out");
   a.run.apply();
   const geolam::WamConfig cfg = geolam::cli::wam_config_from(a.preset, a.config);
   a.o.steps = a.steps.value_or(geolam::video_prior_preset_steps(a.preset));

@@ -51,12 +51,6 @@ struct RunFlags {
   }
 };
 
-// An output file's folder must exist (a typo in it should not scatter files).
-inline void require_parent_folder(const std::string& path, const std::string& flag) {
-  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
-  if (!parent.empty() && !std::filesystem::is_directory(parent))
-    throw std::runtime_error(flag + ": folder '" + parent.string() + "' does not exist; create it first");
-}
 
 // The preset's WamConfig (wam_config.hpp) with the keys of a JSON file laid over it.
 inline WamConfig wam_config_from(const std::string& preset, const std::string& config_path) {

@@ -32,11 +32,13 @@
 #include <strata/core/tensor.hpp>
 #include <strata/io.hpp>
 #include <strata/io/checkpoint.hpp>
+#include <strata/io/crc32c.hpp>
 #include <strata/io/file.hpp>
 #include <strata/io/file_dtype.hpp>
 #include <strata/io/npy.hpp>
 #include <strata/io/safetensors.hpp>
 #include <strata/io/safetensors_header.hpp>
+#include <strata/io/temp_file.hpp>
 #include <strata/nn.hpp>
 #include <strata/nn/attention.hpp>
 #include <strata/nn/dit.hpp>
@@ -306,6 +308,10 @@ int io_area() {
   io::SafetensorsFile file = io::SafetensorsFile::from_bytes(bytes);
   c.expect(file.size() == 2 && file.get<float>("weight").to_vector() == lin.weight.to_vector(),
            "safetensors round trip");
+  c.expect(file.has_checksums() && io::crc32c(std::string_view("123456789")) == 0xE3069283u,
+           "files carry CRC32C checksums");
+  c.expect(io::temp_path_for("w.safetensors").string().find(".tmp-" + io::temp_host_name()) != std::string::npos,
+           "temp files are named for their host");
   Tensor<double> m = arange<double>(12).reshape({3, 4});
   std::string npy = io::npy_to_bytes(m);
   Tensor<double> back = io::npy_from_bytes<double>(std::as_bytes(std::span<const char>(npy.data(), npy.size())));

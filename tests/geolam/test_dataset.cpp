@@ -13,6 +13,7 @@
 #include <strata/io/file.hpp>
 #include <strata/io/safetensors.hpp>
 
+#include "geolam/common/output_path.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/data/episode.hpp"
 #include "geolam/data/manifest.hpp"
@@ -375,6 +376,23 @@ TEST(Dataset, IntervalLabelsFromAFileMatchTheSimulator) {
   EXPECT_FLOAT_EQ(e.actions.data()[4 * 3 + 0], static_cast<float>(ep.actions[3].delta.x()));
   EXPECT_FLOAT_EQ(e.actions.data()[4 * 3 + 3], static_cast<float>(ep.actions[3].gripper));
   EXPECT_EQ(e.phase.data()[0], static_cast<int64_t>(geolam::RobotPhase::Reach));
+}
+
+// An output file is checked before any work: its folder exists, and it is not a folder.
+TEST(OutputPath, RefusesAMissingFolderAndAFolderBeforeAnyWork) {
+  const TempDir dir("output_path");
+  auto error_of = [](const std::string& p) {
+    try {
+      geolam::check_output_file(p, "--out");
+    } catch (const std::runtime_error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_EQ(error_of((dir.path() / "w.safetensors").string()), "");
+  EXPECT_NE(error_of((dir.path() / "missing" / "w.safetensors").string()).find("does not exist"), std::string::npos);
+  EXPECT_NE(error_of(dir.path().string()).find("is a folder"), std::string::npos);
+  EXPECT_NE(error_of("").find("empty"), std::string::npos);
 }
 
 }  // namespace

@@ -24,6 +24,7 @@
 #include <strata/strata.hpp>
 #include <strata/train.hpp>
 
+#include "../common/output_path.hpp"
 #include "../world/config_json.hpp"
 #include "frame_source.hpp"
 #include "gfm_io.hpp"
@@ -87,12 +88,9 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
   if (a.threads > 0) strata::set_num_threads(a.threads);
   const nlohmann::json run_config = {{"model", model_cfg}, {"train", train}};
 
-  const fs::path out(a.out);
-  if (!out.parent_path().empty() && !fs::is_directory(out.parent_path()))
-    throw std::runtime_error("--out: folder '" + out.parent_path().string() + "' does not exist");
-  if (!a.preview.empty() && !fs::path(a.preview).parent_path().empty() &&
-      !fs::is_directory(fs::path(a.preview).parent_path()))
-    throw std::runtime_error("--preview: folder '" + fs::path(a.preview).parent_path().string() + "' does not exist");
+  check_output_file(a.out, "--out");
+  if (!a.preview.empty()) check_output_file(a.preview, "--preview");
+  if (!a.metrics.empty()) check_output_file(a.metrics, "--metrics");
   const std::string ckpt_dir = a.checkpoint_dir.empty() ? a.out + ".ckpt" : a.checkpoint_dir;
 
   // ---- data: the world rendered on the fly, or a dataset folder
