@@ -176,7 +176,7 @@ set(STRATA_TESTS
   "test_nn|unit|unit/test_nn_module.cpp"
   "test_nn_layers|gradcheck|unit/test_nn_layers.cpp+unit/test_nn_blocks.cpp"
   "test_threads|unit,simd|unit/test_threads.cpp"
-  "test_optim|unit|unit/test_optim.cpp+unit/test_schedule.cpp"
+  "test_optim|unit|unit/test_optim.cpp+unit/test_schedule.cpp+unit/test_clip.cpp+unit/test_ema.cpp"
   "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
   "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
   "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp,unit/test_checksums.cpp"

@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "bitwise_equal.hpp"
+
 namespace attention_test {
 
 inline double max_abs_diff(const strata::Tensor<float>& a, const strata::Tensor<float>& b) {
@@ -37,9 +39,6 @@ inline void expect_close(const strata::Tensor<float>& a, const strata::Tensor<fl
   EXPECT_LE(max_abs_diff(a, b), tol) << what;
 }
 
-inline bool bitwise_equal(const strata::Tensor<float>& a, const strata::Tensor<float>& b) {
-  std::vector<float> x = a.to_vector(), y = b.to_vector();
-  return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0;
-}
+using strata_test::bitwise_equal;
 
 }  // namespace attention_test

@@ -1,5 +1,5 @@
 // Optimizers (SGD, Adam, AdamW), parameter groups, the no-decay helper, state
-// dicts, convergence, gradient clipping and EMA.
+// dicts and convergence (clipping: test_clip.cpp; EMA: test_ema.cpp).
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
@@ -11,7 +11,10 @@
 #include <utility>
 #include <strata/strata.hpp>
 
+#include "bitwise_equal.hpp"
+
 using namespace strata;
+using strata_test::bitwise_equal;
 
 namespace {
 
@@ -84,12 +87,6 @@ void expect_matches(Opt& opt, Tensor<double>& w, const std::vector<std::vector<d
 }
 
 Tensor<double> fresh_w() { return from_vector<double>(kW0).requires_grad_(); }
-
-template <class T>
-bool bitwise_equal(const Tensor<T>& a, const Tensor<T>& b) {
-  auto x = a.to_vector(), y = b.to_vector();
-  return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(T)) == 0;
-}
 
 }  // namespace
 
@@ -503,189 +500,6 @@ TEST(Convergence, AdamWSolvesLeastSquares) {
   optim::LRScheduler<double> sched(opt, optim::CosineWarmup(10, 3000, 1e-3));
   ls.fit(opt, w, 3000, &sched);
   ls.expect_solved(w);
-}
-
-// ------------------------------------------------------------------ clipping
-
-TEST(Clip, GradNormReturnsTotalAndScales) {
-  auto a = zeros<double>({2}).requires_grad_(), b = zeros<double>({1}).requires_grad_();
-  auto c = zeros<double>({4}).requires_grad_();  // no gradient: skipped
-  a.set_grad(from_vector<double>({3.0, 4.0}));
-  b.set_grad(from_vector<double>({12.0}, Shape{1}));
-  double n = optim::clip_grad_norm_<double>({a, b, c}, 6.5);
-  EXPECT_DOUBLE_EQ(n, 13.0);
-  double coef = 6.5 / (13.0 + 1e-6);
-  EXPECT_DOUBLE_EQ(a.grad()(0), 3.0 * coef);
-  EXPECT_DOUBLE_EQ(a.grad()(1), 4.0 * coef);
-  EXPECT_DOUBLE_EQ(b.grad()(0), 12.0 * coef);
-  EXPECT_FALSE(c.grad().defined());
-  // Now below the limit: returned, left alone.
-  auto before = a.grad().clone();
-  EXPECT_NEAR(optim::clip_grad_norm_<double>({a, b}, 100.0), 6.5, 1e-6);
-  EXPECT_TRUE(bitwise_equal(a.grad(), before));
-}
-
-TEST(Clip, GradNormOtherOrdersAndNonContiguous) {
-  Generator gen(2);
-  auto p = zeros<double>({3, 2}).requires_grad_();
-  auto g = randn<double>({2, 3}, gen).t();
-  ASSERT_FALSE(g.is_contiguous());
-  p.set_grad(g);
-  auto v = g.to_vector();
-  double l1 = 0, linf = 0;
-  for (double x : v) {
-    l1 += std::abs(x);
-    linf = std::max(linf, std::abs(x));
-  }
-  EXPECT_NEAR(optim::clip_grad_norm_<double>({p}, 1e9, 1.0), l1, 1e-12);
-  EXPECT_DOUBLE_EQ(optim::clip_grad_norm_<double>({p}, 1e9, std::numeric_limits<double>::infinity()), linf);
-  double l3 = 0;
-  for (double x : v) l3 += std::pow(std::abs(x), 3.0);
-  EXPECT_NEAR(optim::clip_grad_norm_<double>({p}, 0.1, 3.0), std::cbrt(l3), 1e-12);
-  double coef = 0.1 / (std::cbrt(l3) + 1e-6);
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 2; ++j) EXPECT_NEAR(p.grad()(i, j), v[static_cast<std::size_t>(i * 2 + j)] * coef, 1e-15);
-  auto q = zeros<double>({1}).requires_grad_();
-  q.set_grad(from_vector<double>({std::nan("")}, Shape{1}));
-  EXPECT_THROW(optim::clip_grad_norm_<double>({q}, 1.0, 2.0, true), ValueError);
-  EXPECT_TRUE(std::isnan(optim::clip_grad_norm_<double>({q}, 1.0, std::numeric_limits<double>::infinity())));
-}
-
-TEST(Clip, GradNormSameForAnyThreadCount) {
-  Generator gen(9);
-  auto make = [&] {
-    std::vector<Tensor<float>> ps;
-    for (int64_t n : {70000, 5, 20000}) {
-      auto p = zeros<float>({n}).requires_grad_();
-      p.set_grad(randn<float>({n}, gen));
-      ps.push_back(p);
-    }
-    return ps;
-  };
-  auto p1 = make();
-  gen.set_state(9, 0);
-  auto p2 = make();
-  int saved = get_num_threads();
-  set_num_threads(1);
-  double n1 = optim::clip_grad_norm_<float>(p1, 1.0);
-  set_num_threads(2);
-  double n2 = optim::clip_grad_norm_<float>(p2, 1.0);
-  set_num_threads(saved);
-  EXPECT_EQ(std::memcmp(&n1, &n2, sizeof n1), 0);
-  double ref = 0;
-  gen.set_state(9, 0);
-  for (auto& p : make())
-    for (float x : p.grad().to_vector()) ref += static_cast<double>(x) * static_cast<double>(x);
-  EXPECT_NEAR(n1, std::sqrt(ref), 1e-9 * std::sqrt(ref));
-  for (std::size_t k = 0; k < p1.size(); ++k) EXPECT_TRUE(bitwise_equal(p1[k].grad(), p2[k].grad()));
-}
-
-TEST(Clip, GradValue) {
-  auto p = zeros<double>({4}).requires_grad_();
-  auto q = zeros<double>({1}).requires_grad_();
-  p.set_grad(from_vector<double>({-3.0, 0.25, 2.0, -0.5}));
-  optim::clip_grad_value_<double>({p, q}, 1.0);
-  EXPECT_EQ(p.grad().to_vector(), (std::vector<double>{-1.0, 0.25, 1.0, -0.5}));
-  EXPECT_FALSE(q.grad().defined());
-  EXPECT_THROW(optim::clip_grad_value_<double>({p}, -1.0), ValueError);
-}
-
-// ------------------------------------------------------------------ EMA
-
-namespace {
-struct Tiny : nn::Module<double> {
-  Tensor<double> w, b;
-  Tiny() {
-    w = register_parameter("weight", from_vector<double>({1.0, 2.0}));
-    b = register_parameter("bias", from_vector<double>({-1.0}, Shape{1}));
-  }
-};
-}  // namespace
-
-TEST(EMA, WarmupDecayAndValues) {
-  Tiny m;
-  optim::EMA<double> ema(m, 0.5);
-  // (1+n)/(10+n) for n = 0, 1, 2 is 0.1, 0.1818..., 0.25: below 0.5 so it wins.
-  std::vector<double> w_values{3.0, 5.0, 7.0};
-  double s = 1.0;
-  for (int n = 0; n < 3; ++n) {
-    double d = std::min(0.5, (1.0 + n) / (10.0 + n));
-    EXPECT_DOUBLE_EQ(ema.current_decay(), d);
-    NoGradGuard ng;
-    m.w.fill_(w_values[static_cast<std::size_t>(n)]);
-    ema.update(m);
-    s = d * s + (1.0 - d) * w_values[static_cast<std::size_t>(n)];
-    EXPECT_NEAR(ema.shadow()[0].second(0), s, 1e-15);
-  }
-  EXPECT_EQ(ema.num_updates(), 3);
-  EXPECT_NEAR(ema.shadow()[1].second(0), -1.0, 1e-15);  // bias never moved
-  // Later the configured decay caps the warm-up: n = 10 gives 11/20 > 0.5.
-  for (int n = 3; n < 10; ++n) ema.update(m);
-  EXPECT_DOUBLE_EQ(ema.current_decay(), 0.5);
-  optim::EMA<double> plain(m, 0.9, false);
-  EXPECT_DOUBLE_EQ(plain.current_decay(), 0.9);
-}
-
-TEST(EMA, SwapIntoAndRestore) {
-  Tiny m;
-  optim::EMA<double> ema(m, 0.9, false);
-  {
-    NoGradGuard ng;
-    m.w.fill_(11.0);
-  }
-  ema.update(m);  // shadow w = 0.9*[1,2] + 0.1*11 = [2.0, 2.9]
-  auto orig = m.w.clone().detach();
-  {
-    auto guard = ema.swap_into(m);
-    EXPECT_NEAR(m.w(0), 2.0, 1e-15);
-    EXPECT_NEAR(m.w(1), 2.9, 1e-15);
-    EXPECT_THROW(ema.update(m), ValueError);
-    EXPECT_THROW(static_cast<void>(ema.swap_into(m)), ValueError);
-  }
-  EXPECT_TRUE(bitwise_equal(m.w, orig));
-  EXPECT_NEAR(ema.shadow()[0].second(1), 2.9, 1e-15);
-  ema.update(m);  // allowed again
-  {
-    auto guard = ema.swap_into(m);
-    guard.restore();
-    EXPECT_TRUE(bitwise_equal(m.w, orig));
-  }
-  EXPECT_TRUE(bitwise_equal(m.w, orig));
-  ema.copy_to(m);
-  EXPECT_TRUE(bitwise_equal(m.w, ema.shadow()[0].second));
-}
-
-TEST(EMA, StateDictRoundTrip) {
-  Tiny m;
-  optim::EMA<double> ema(m, 0.99);
-  {
-    NoGradGuard ng;
-    m.w.fill_(4.0);
-  }
-  ema.update(m);
-  ema.update(m);
-  auto [tensors, st] = ema.state_dict();
-  ASSERT_EQ(tensors.size(), 2u);
-  EXPECT_EQ(tensors[0].first, "shadow.weight");
-  EXPECT_EQ(tensors[1].first, "shadow.bias");
-  EXPECT_EQ(st.num_updates, 2);
-  Tiny m2;
-  optim::EMA<double> ema2(m2, 0.99);
-  ema2.load_state_dict(tensors, st);
-  ema.update(m);
-  ema2.update(m);
-  EXPECT_TRUE(bitwise_equal(ema.shadow()[0].second, ema2.shadow()[0].second));
-  EXPECT_EQ(ema2.num_updates(), 3);
-  nn::NamedTensors<double> wrong{{"shadow.weight", zeros<double>({3})}, {"shadow.bias", zeros<double>({1})}};
-  EXPECT_THROW(ema2.load_state_dict(wrong, st), ShapeError);
-}
-
-TEST(EMA, RejectsAnotherModule) {
-  Tiny m;
-  Generator gen(1);
-  nn::Linear<double> lin(2, 1, gen);
-  optim::EMA<double> ema(m, 0.9);
-  EXPECT_THROW(ema.update(lin), Error);
 }
 
 // ------------------------------------------------------------------ the PyTorch habit: (params, lr)
