@@ -189,7 +189,7 @@ set(STRATA_TESTS
   "test_gemm|unit,simd|unit/test_gemm.cpp"
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
   # GeoLAM example code (examples/geolam/, linked as geolam::common), in two unity groups
-  "test_geolam|unit|geolam/test_world.cpp+geolam/test_render.cpp+geolam/test_robot.cpp+geolam/test_dataset.cpp+geolam/test_calibration.cpp+geolam/test_teacher.cpp+geolam/test_gfm.cpp+geolam/test_lam.cpp${_geolam_extra_0},geolam/test_wam_data.cpp+geolam/test_frame_autoencoder.cpp+geolam/test_wam_model.cpp+geolam/test_wam_policy.cpp+geolam/test_wam_train_data.cpp+geolam/test_wam_cache.cpp+geolam/test_paired_difference.cpp+geolam/test_state_model.cpp${_geolam_extra_1}|${_geolam_libs}"
+  "test_geolam|unit|geolam/test_world.cpp+geolam/test_render.cpp+geolam/test_robot.cpp+geolam/test_dataset.cpp+geolam/test_calibration.cpp+geolam/test_teacher.cpp+geolam/test_gfm.cpp+geolam/test_lam.cpp${_geolam_extra_0},geolam/test_wam_data.cpp+geolam/test_frame_autoencoder.cpp+geolam/test_wam_model.cpp+geolam/test_wam_policy.cpp+geolam/test_wam_train_data.cpp+geolam/test_wam_cache.cpp+geolam/test_paired_difference.cpp+geolam/test_state_model.cpp+geolam/test_confounder_pairs.cpp${_geolam_extra_1}|${_geolam_libs}"
   "test_geolam_video|unit|geolam/test_video.cpp|geolam::video"
   # End-to-end LAM and WAM training runs (seconds of training each): release build only
   "test_geolam_train|integration|geolam/test_lam_train.cpp+geolam/test_wam_train.cpp+geolam/test_state_train.cpp|geolam::common"

@@ -49,6 +49,8 @@ struct RowSpec {
   geolam::LamObjective objective;
   bool trained;      // false: the random initialization
   bool model;        // false: the mean predictor (no encoder at all)
+  bool feature() const { return objective == geolam::LamObjective::feature_f0 || objective == geolam::LamObjective::feature_f1 ||
+                                objective == geolam::LamObjective::feature_f01; }
 };
 
 const std::vector<RowSpec>& row_specs() {
@@ -87,8 +89,18 @@ struct AblateArgs {
   std::string probe_data, out;
   std::vector<std::string> rows;
   int64_t figure_examples = 4;
+  std::optional<int64_t> feature_seeds;  // the feature-reconstruction rows' seeds (default: --seeds)
   geolam::cli::ProbeFlags flags;
+
+  // Seeds of one row: the feature-reconstruction rows may keep fewer, since
+  // no paired comparison reads them.
+  int64_t seeds_of(const RowSpec& r) const { return r.feature() ? feature_seeds.value_or(flags.seeds) : flags.seeds; }
 };
+
+constexpr const char* kConfounderNote =
+    "Mean distance between the codes of the same interval rendered as generated and with one confounder changed, "
+    "over the mean distance to the code of another clip's motion (0: the change does not move the code; 1: as far "
+    "as another motion).\n";
 
 std::string fmt_minutes(double s) {
   char buf[32];
@@ -138,7 +150,8 @@ class Ablation {
         data_opt_);
     std::cerr << "geolam_lam ablate: probe set '" << a.probe_data << "': " << labels_.robot.size() << " robot and "
               << labels_.human.size() << " human clips; " << specs_.size() << " rows x " << a.flags.seeds
-              << " seeds; LAM preset " << base_.preset << ", " << base_.steps << " steps of " << base_.batch << "\n";
+              << " seeds" << (a.feature_seeds ? " (feature rows " + std::to_string(*a.feature_seeds) + ")" : std::string())
+              << "; LAM preset " << base_.preset << ", " << base_.steps << " steps of " << base_.batch << "\n";
   }
 
   void run() {
@@ -147,7 +160,7 @@ class Ablation {
     bool projected = false;
     for (const RowSpec& spec : specs_) {
       geolam::ResultRow row{spec.name, {}};
-      for (int64_t i = 0; i < a_.flags.seeds; ++i) {
+      for (int64_t i = 0; i < a_.seeds_of(spec); ++i) {
         const uint64_t seed = a_.flags.first_seed + static_cast<uint64_t>(i);
         row.runs.push_back(unit(spec, seed));
         results_.push_back(row);
@@ -194,6 +207,11 @@ class Ablation {
         probe_set_, [&enc](const strata::Tensor<float>& x, const strata::Tensor<float>& y) { return enc.encode(x, y); },
         dopt);
     geolam::ProbeResults r = geolam::run_probes(data, a_.flags.suite, seed);
+    if (const geolam::ConfounderPairs* pairs = confounder_pairs(enc.image_size()))
+      geolam::record_confounder_ratios(
+          r, geolam::confounder_ratios(
+                 *pairs, [&enc](const strata::Tensor<float>& x, const strata::Tensor<float>& y) { return enc.encode(x, y); },
+                 a_.flags.data.batch));
     const auto t2 = std::chrono::steady_clock::now();
     r.seconds = std::chrono::duration<double>(t2 - t0).count();
     (spec.trained ? train_seconds_ : untrained_seconds_) += std::chrono::duration<double>(t1 - t0).count();
@@ -205,6 +223,23 @@ class Ablation {
               << ", human MSE " << r.human_mse << ", accuracy human " << r.human_accuracy << " robot "
               << r.robot_accuracy << " (" << r.seconds << " s)\n";
     return r;
+  }
+
+  // The paired-confounder pairs at the encoders' image size, rendered once
+  // for every unit (nullptr when the test is off).
+  const geolam::ConfounderPairs* confounder_pairs(int64_t image_size) {
+    if (!pairs_built_) {
+      pairs_built_ = true;
+      const auto t0 = std::chrono::steady_clock::now();
+      pairs_ = geolam::cli::confounder_pairs_for(probe_set_, a_.flags, image_size);
+      if (pairs_)
+        std::cerr << "geolam_lam ablate: paired-confounder test: " << pairs_->size()
+                  << " intervals of human clips, each rendered under 3 changes ("
+                  << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() << " s)\n";
+    }
+    if (pairs_ && pairs_->first.size(1) != image_size)
+      throw std::runtime_error("geolam_lam ablate: the encoders' image sizes differ");
+    return pairs_ ? &*pairs_ : nullptr;
   }
 
   // The run's encoder, training (or continuing) the run when it has none.
@@ -244,15 +279,16 @@ class Ablation {
         past_first = s.key == std::string(first.key);
         continue;
       }
-      if (s.model) total += static_cast<double>(a_.flags.seeds) * ((s.trained ? per_train : 0.1 * per_train) + per_probe);
+      if (s.model) total += static_cast<double>(a_.seeds_of(s)) * ((s.trained ? per_train : 0.1 * per_train) + per_probe);
     }
     return train_seconds_ + untrained_seconds_ + probe_seconds_ + total;
   }
 
   void write_tables() const {
     fs::create_directories(a_.out);
-    const std::string md = geolam::markdown_table(results_) + "\n## Paired differences\n\n" +
-                           geolam::markdown_paired(results_, comparisons());
+    const std::string md = geolam::markdown_table(results_) + "\n## Paired-confounder distances\n\n" +
+                           geolam::markdown_confounder_table(results_) + "\n" + kConfounderNote +
+                           "\n## Paired differences\n\n" + geolam::markdown_paired(results_, comparisons());
     const nlohmann::json j = {{"data", base_.data},
                               {"tokens", base_.tokens},
                               {"gfm", base_.gfm},
@@ -262,6 +298,7 @@ class Ablation {
                               {"batch", base_.batch},
                               {"lr", base_.lr},
                               {"probe", geolam::cli::probe_flags_json(a_.flags)},
+                              {"feature_seeds", a_.feature_seeds ? nlohmann::json(*a_.feature_seeds) : nlohmann::json()},
                               {"rows", geolam::rows_to_json(results_)},
                               {"paired", geolam::paired_to_json(results_, comparisons())}};
     geolam::write_text_atomic((fs::path(a_.out) / "ablation.md").string(), md);
@@ -296,6 +333,8 @@ class Ablation {
   geolam::ProbeData labels_;
   std::vector<RowSpec> specs_;
   std::vector<geolam::ResultRow> results_;
+  std::optional<geolam::ConfounderPairs> pairs_;
+  bool pairs_built_ = false;
   int64_t ran_units_ = 0, trained_units_ = 0, untrained_units_ = 0, probed_units_ = 0;
   double train_seconds_ = 0, untrained_seconds_ = 0, probe_seconds_ = 0;
 };
@@ -344,6 +383,9 @@ const geolam::cli::RegisterCommand register_ablate{30, [](CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--threads", o.threads, "Worker threads (0: physical cores)")->check(at_least(0))->capture_default_str();
   geolam::cli::add_probe_flags(sub, args->flags);
+  sub->add_option("--feature-seeds", args->feature_seeds,
+                  "Seeds of the three feature-reconstruction rows (default: --seeds); no paired comparison reads them")
+      ->check(at_least(1));
   sub->callback([args] {
     Ablation ablation(*args);
     ablation.run();

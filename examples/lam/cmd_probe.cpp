@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -48,14 +49,24 @@ void run_probe(const ProbeArgs& a) {
   geolam::ResultRow row{a.name.empty() ? fs::path(a.encoder).parent_path().filename().string() : a.name, {}};
   if (row.name.empty()) row.name = "encoder";
   geolam::ResultRow floor{"mean predictor", {}};
+  // The paired-confounder ratios depend on the encoder alone, not on a probe seed.
+  std::optional<geolam::ConfounderRatios> confounders;
+  if (const auto pairs = geolam::cli::confounder_pairs_for(dataset, a.flags, enc.image_size()))
+    confounders = geolam::confounder_ratios(
+        *pairs, [&enc](const strata::Tensor<float>& x, const strata::Tensor<float>& y) { return enc.encode(x, y); },
+        dopt.batch);
   for (int64_t i = 0; i < a.flags.seeds; ++i) {
     const uint64_t seed = a.flags.first_seed + static_cast<uint64_t>(i);
     row.runs.push_back(geolam::run_probes(data, a.flags.suite, seed));
+    if (confounders) geolam::record_confounder_ratios(row.runs.back(), *confounders);
     floor.runs.push_back(geolam::run_mean_predictor(data, a.flags.suite, seed));
     std::cerr << "geolam_lam probe: seed " << seed << " done in " << row.runs.back().seconds << " s\n";
   }
   const std::vector<geolam::ResultRow> rows{row, floor};
-  const std::string table = geolam::markdown_table(rows);
+  const std::string table = geolam::markdown_table(rows) +
+                            (confounders ? "\nPaired-confounder distance ratios:\n\n" +
+                                               geolam::markdown_confounder_table({row})
+                                         : std::string());
   std::cout << table;
   if (!a.out.empty()) {
     fs::create_directories(a.out);

@@ -4,9 +4,12 @@
 #include <CLI/CLI.hpp>
 
 #include <cstdint>
+#include <iostream>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "geolam/cli/cli_checks.hpp"
+#include "geolam/probe/confounder_pairs.hpp"
 #include "geolam/probe/probe_data.hpp"
 #include "geolam/probe/probe_suite.hpp"
 
@@ -15,6 +18,7 @@ namespace geolam::cli {
 struct ProbeFlags {
   ProbeDataOptions data{};
   ProbeSuiteOptions suite{};
+  int64_t confounder_clips = 4;  // intervals per human episode of the paired-confounder test; 0: no test
   int64_t seeds = 2;
   uint64_t first_seed = 0;
   bool no_progress = false;
@@ -47,6 +51,14 @@ inline void add_probe_flags(CLI::App* sub, ProbeFlags& f) {
   sub->add_option("--probe-lr", f.suite.regression.fit.lr, "Peak learning rate of the regression probe")
       ->check(positive_real())
       ->capture_default_str();
+  sub->add_option("--probe-weight-decay", f.suite.regression.fit.weight_decay,
+                  "AdamW weight decay of the regression probe (none on biases and norms)")
+      ->check(positive_real(true))
+      ->capture_default_str();
+  sub->add_option("--probe-huber-delta", f.suite.regression.huber_delta,
+                  "δ of the regression probe's Huber loss, on standardized targets (large: MSE)")
+      ->check(positive_real())
+      ->capture_default_str();
   sub->add_option("--classifier-steps", f.suite.classifier.fit.steps, "AdamW steps of the attentive classifier")
       ->check(at_least(0))
       ->capture_default_str();
@@ -58,6 +70,11 @@ inline void add_probe_flags(CLI::App* sub, ProbeFlags& f) {
       ->capture_default_str();
   sub->add_option("--linear-ridge", f.suite.linear.ridge, "Ridge weight of the NLopt linear probe")
       ->check(positive_real(true))
+      ->capture_default_str();
+  sub->add_option("--confounder-clips", f.confounder_clips,
+                  "Intervals per human episode of the paired-confounder test (each rendered again under another "
+                  "table covering, light drift and camera shake); 0: no test")
+      ->check(at_least(0))
       ->capture_default_str();
   sub->add_flag("--no-linear", [&f](int64_t) { f.suite.linear_probe = false; }, "Skip the NLopt linear probe");
   sub->add_flag("--no-progress", f.no_progress, "No progress bars");
@@ -76,7 +93,28 @@ inline nlohmann::json probe_flags_json(const ProbeFlags& f) {
                           {"huber_delta", f.suite.regression.huber_delta}}},
           {"classifier", {{"hidden", f.suite.classifier.hidden}, {"heads", f.suite.classifier.heads},
                           {"steps", f.suite.classifier.fit.steps}, {"lr", f.suite.classifier.fit.lr}}},
+          {"confounder_clips", f.confounder_clips},
           {"linear", f.suite.linear_probe ? nlohmann::json{{"ridge", f.suite.linear.ridge}} : nlohmann::json()}};
+}
+
+// The paired-confounder pairs of the probe set's human episodes at the
+// encoder's image size, or none when the test is off or the set has no human
+// episodes that can be rendered again.
+inline std::optional<ConfounderPairs> confounder_pairs_for(const Dataset& probe_set, const ProbeFlags& f,
+                                                           int64_t image_size) {
+  if (f.confounder_clips < 1) return std::nullopt;
+  int64_t humans = 0;
+  for (const ManifestEntry& e : probe_set.manifest().episodes) humans += e.kind == EpisodeKind::Human && e.seed ? 1 : 0;
+  if (humans < 2) {
+    std::cerr << "paired-confounder test skipped: the probe set has " << humans
+              << " generated human episodes (needs 2)\n";
+    return std::nullopt;
+  }
+  ConfounderPairsOptions o;
+  o.clips_per_episode = f.confounder_clips;
+  o.image_size = image_size;
+  o.seed = f.data.seed;
+  return build_confounder_pairs(probe_set, o);
 }
 
 }  // namespace geolam::cli

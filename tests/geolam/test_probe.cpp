@@ -352,7 +352,10 @@ TEST(ProbeSuite, MeanPredictorRowMatchesTheFloorOnTheSameSplit) {
   const geolam::ProbeResults r = geolam::run_mean_predictor(data, o, 7);
   const auto [tr, va] = geolam::split_by_episode(data.robot, o.val_fraction, 7);
   EXPECT_DOUBLE_EQ(r.robot_mse, geolam::mean_predictor_mse(tr.targets, va.targets));
+  EXPECT_DOUBLE_EQ(r.robot_linear_mse, r.robot_mse);  // the floor of the linear probe too
   EXPECT_EQ(r.robot_train, tr.size());
+  o.linear_probe = false;
+  EXPECT_TRUE(std::isnan(geolam::run_mean_predictor(data, o, 7).robot_linear_mse));
   EXPECT_TRUE(std::isnan(r.human_mse));  // no human clips
   EXPECT_TRUE(std::isnan(r.avg_accuracy));
 }

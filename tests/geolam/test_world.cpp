@@ -20,6 +20,9 @@ bool is_object(const Body& b) {
 }
 
 bool same_pose(const Pose& a, const Pose& b) { return a.R == b.R && a.t == b.t; }
+bool same_material(const Material& a, const Material& b) {
+  return a.color == b.color && a.color2 == b.color2 && a.pattern == b.pattern && a.scale == b.scale && a.seed == b.seed;
+}
 
 // Yaw (about world z) of a rotation that turns only about z.
 double yaw(const Mat3& R) { return std::atan2(R(1, 0), R(0, 0)); }
@@ -417,6 +420,46 @@ TEST(HumanClip, TheHandIsRenderedAndMoves) {
     }
   }
   EXPECT_GE(seen, 10);  // of 12 frames
+}
+
+// The paired-confounder test's second rendering keeps the motion and changes
+// only what it names.
+TEST(HumanClip, AnAppearanceChangeKeepsTheMotionAndChangesOnlyItsConfounder) {
+  HumanClipConfig cfg;
+  cfg.frames = 20;
+  cfg.p_camera_pan = 1.0;     // the script plans pushes under these cameras
+  cfg.p_object_slide = 1.0;
+  const uint64_t seed = 5;
+  const HumanClip own = make_human_clip(cfg, seed);
+  for (int c = 0; c < kNumAppearanceChanges; ++c) {
+    const auto change = static_cast<AppearanceChange>(c);
+    SCOPED_TRACE(to_string(change));
+    const HumanClip other = make_human_clip(cfg, seed, change, 77);
+    ASSERT_EQ(other.frames(), own.frames());
+    bool table = false, light = false, camera = false;
+    for (int f = 0; f < own.frames(); ++f) {
+      const SceneState &a = own.states[f], &b = other.states[f];
+      ASSERT_EQ(a.bodies.size(), b.bodies.size());
+      for (size_t i = 0; i < a.bodies.size(); ++i) EXPECT_TRUE(same_pose(a.bodies[i].pose, b.bodies[i].pose));
+      EXPECT_EQ(own.record.hand_position[f], other.record.hand_position[f]);
+      EXPECT_EQ(own.record.motion_class[f], other.record.motion_class[f]);
+      table = table || !same_material(a.bodies[0].material, b.bodies[0].material);
+      light = light || a.light.direction != b.light.direction || a.light.diffuse != b.light.diffuse;
+      camera = camera || !same_pose(a.camera.pose, b.camera.pose);
+    }
+    EXPECT_EQ(table, change == AppearanceChange::TableCovering);
+    EXPECT_EQ(light, change == AppearanceChange::LightDrift);
+    EXPECT_EQ(camera, change == AppearanceChange::CameraShake);
+    // The changed table covers the table from the first frame on.
+    if (change == AppearanceChange::TableCovering)
+      EXPECT_FALSE(same_material(own.states[0].bodies[0].material, other.states[0].bodies[0].material));
+  }
+  // The change's seed draws it; the same seed, the same change.
+  const HumanClip a = make_human_clip(cfg, seed, AppearanceChange::CameraShake, 3);
+  const HumanClip b = make_human_clip(cfg, seed, AppearanceChange::CameraShake, 3);
+  const HumanClip d = make_human_clip(cfg, seed, AppearanceChange::CameraShake, 4);
+  EXPECT_TRUE(same_pose(a.states[7].camera.pose, b.states[7].camera.pose));
+  EXPECT_FALSE(same_pose(a.states[7].camera.pose, d.states[7].camera.pose));
 }
 
 TEST(HumanClip, ConfigJsonRoundTripsAndRejectsBadInput) {

@@ -44,7 +44,8 @@ struct RowComparison {
 
 // The paired differences of every comparison on the regression columns
 // (robot and human MSE of the MLP probe, robot and human MSE of the linear
-// probe), as a Markdown table; comparisons whose rows are missing are left out.
+// probe) and on the paired-confounder ratio, as a Markdown table; comparisons
+// whose rows are missing are left out.
 std::string markdown_paired(const std::vector<ResultRow>& rows, const std::vector<RowComparison>& comparisons);
 nlohmann::json paired_to_json(const std::vector<ResultRow>& rows, const std::vector<RowComparison>& comparisons);
 
@@ -102,7 +103,8 @@ inline const std::vector<Column>& columns() {
   static const std::vector<Column> c = {{"Robot MSE", &ProbeResults::robot_mse},
                                         {"Human MSE", &ProbeResults::human_mse},
                                         {"Robot linear MSE", &ProbeResults::robot_linear_mse},
-                                        {"Human linear MSE", &ProbeResults::human_linear_mse}};
+                                        {"Human linear MSE", &ProbeResults::human_linear_mse},
+                                        {"Confounder ratio", &ProbeResults::confounder_mean}};
   return c;
 }
 
@@ -200,7 +202,8 @@ inline std::string markdown_paired(const std::vector<ResultRow>& rows, const std
     out.append(" ").append(std::to_string(seeds)).append(" |\n");
   }
   out.append("\nMean of the per-seed differences A − B with its 95 % t-interval; * marks an interval that excludes 0 "
-             "(an MSE difference below 0: A's probe errs less).\n");
+             "(an MSE difference below 0: A's probe errs less; a confounder-ratio difference below 0: a changed "
+             "confounder moves A's code less).\n");
   return out;
 }
 

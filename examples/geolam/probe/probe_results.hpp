@@ -23,6 +23,11 @@ struct ProbeResults {
   double robot_linear_mse = std::nan(""), human_linear_mse = std::nan("");
   // Attentive probe: top-1 accuracy in [0, 1]; avg = (human + robot) / 2.
   double human_accuracy = std::nan(""), robot_accuracy = std::nan(""), avg_accuracy = std::nan("");
+  // Paired-confounder test (confounder_pairs.hpp): how far one changed
+  // confounder moves the code, relative to a different motion; per change and
+  // their mean. NaN where the unit has no encoder or the test did not run.
+  double confounder_table = std::nan(""), confounder_light = std::nan(""), confounder_shake = std::nan("");
+  double confounder_mean = std::nan("");
   int64_t robot_train = 0, robot_val = 0, human_train = 0, human_val = 0;
   uint64_t seed = 0;
   double seconds = 0;
@@ -44,6 +49,10 @@ inline nlohmann::json to_json(const ProbeResults& r) {
           {"human_accuracy", number_or_null(r.human_accuracy)},
           {"robot_accuracy", number_or_null(r.robot_accuracy)},
           {"avg_accuracy", number_or_null(r.avg_accuracy)},
+          {"confounder_table", number_or_null(r.confounder_table)},
+          {"confounder_light", number_or_null(r.confounder_light)},
+          {"confounder_shake", number_or_null(r.confounder_shake)},
+          {"confounder_mean", number_or_null(r.confounder_mean)},
           {"robot_train", r.robot_train},
           {"robot_val", r.robot_val},
           {"human_train", r.human_train},
@@ -63,6 +72,10 @@ inline ProbeResults probe_results_from_json(const nlohmann::json& j) {
   r.human_accuracy = number_from(j, "human_accuracy");
   r.robot_accuracy = number_from(j, "robot_accuracy");
   r.avg_accuracy = number_from(j, "avg_accuracy");
+  r.confounder_table = number_from(j, "confounder_table");
+  r.confounder_light = number_from(j, "confounder_light");
+  r.confounder_shake = number_from(j, "confounder_shake");
+  r.confounder_mean = number_from(j, "confounder_mean");
   r.robot_train = j.value("robot_train", int64_t{0});
   r.robot_val = j.value("robot_val", int64_t{0});
   r.human_train = j.value("human_train", int64_t{0});
@@ -112,34 +125,28 @@ inline std::string format_mean_spread(const MeanSpread& m, int digits, double sc
   return buf;
 }
 
-// The ablation table in GitHub Markdown; MSE columns with 3 decimals,
-// accuracies in percent with 1.
-inline std::string markdown_table(const std::vector<ResultRow>& rows) {
-  struct Column {
-    const char* title;
-    double ProbeResults::*field;
-    int digits;
-    double scale;
-  };
-  const std::vector<Column> columns = {
-      {"Robot MSE ↓", &ProbeResults::robot_mse, 3, 1.0},
-      {"Human MSE ↓", &ProbeResults::human_mse, 3, 1.0},
-      {"Robot linear MSE ↓", &ProbeResults::robot_linear_mse, 3, 1.0},
-      {"Human linear MSE ↓", &ProbeResults::human_linear_mse, 3, 1.0},
-      {"Human acc. % ↑", &ProbeResults::human_accuracy, 1, 100.0},
-      {"Robot acc. % ↑", &ProbeResults::robot_accuracy, 1, 100.0},
-      {"Avg acc. % ↑", &ProbeResults::avg_accuracy, 1, 100.0},
-  };
+// One column of a results table: a ProbeResults field, its decimals, and a
+// scale for both (100 for percent).
+struct ResultColumn {
+  const char* title;
+  double ProbeResults::*field;
+  int digits;
+  double scale;
+};
+
+// A table in GitHub Markdown: one row per variant, each cell the mean ±
+// spread of the column over the row's seeds, and the seed count.
+inline std::string markdown_columns(const std::vector<ResultRow>& rows, const std::vector<ResultColumn>& columns) {
   // Appended piece by piece (GCC 12 warns falsely about `"x" + std::string` chains).
   std::string out = "| Variant |", rule = "|---|";
-  for (const Column& c : columns) {
+  for (const ResultColumn& c : columns) {
     out.append(" ").append(c.title).append(" |");
     rule.append("---:|");
   }
   out.append(" Seeds |\n").append(rule).append("---:|\n");
   for (const ResultRow& row : rows) {
     out.append("| ").append(row.name).append(" |");
-    for (const Column& c : columns) {
+    for (const ResultColumn& c : columns) {
       std::vector<double> v;
       for (const ProbeResults& r : row.runs) v.push_back(r.*(c.field));
       out.append(" ").append(format_mean_spread(mean_spread(v), c.digits, c.scale)).append(" |");
@@ -147,6 +154,30 @@ inline std::string markdown_table(const std::vector<ResultRow>& rows) {
     out.append(" ").append(std::to_string(row.runs.size())).append(" |\n");
   }
   return out;
+}
+
+// The ablation table: MSE columns with 3 decimals, accuracies in percent with 1.
+inline std::string markdown_table(const std::vector<ResultRow>& rows) {
+  return markdown_columns(rows, {
+                                    {"Robot MSE ↓", &ProbeResults::robot_mse, 3, 1.0},
+                                    {"Human MSE ↓", &ProbeResults::human_mse, 3, 1.0},
+                                    {"Robot linear MSE ↓", &ProbeResults::robot_linear_mse, 3, 1.0},
+                                    {"Human linear MSE ↓", &ProbeResults::human_linear_mse, 3, 1.0},
+                                    {"Human acc. % ↑", &ProbeResults::human_accuracy, 1, 100.0},
+                                    {"Robot acc. % ↑", &ProbeResults::robot_accuracy, 1, 100.0},
+                                    {"Avg acc. % ↑", &ProbeResults::avg_accuracy, 1, 100.0},
+                                });
+}
+
+// The paired-confounder table: the distance ratio per changed confounder and
+// their mean (0: the change does not move the code; 1: as far as another motion).
+inline std::string markdown_confounder_table(const std::vector<ResultRow>& rows) {
+  return markdown_columns(rows, {
+                                    {"Table covering ↓", &ProbeResults::confounder_table, 3, 1.0},
+                                    {"Light drift ↓", &ProbeResults::confounder_light, 3, 1.0},
+                                    {"Camera shake ↓", &ProbeResults::confounder_shake, 3, 1.0},
+                                    {"Mean ↓", &ProbeResults::confounder_mean, 3, 1.0},
+                                });
 }
 
 }  // namespace geolam

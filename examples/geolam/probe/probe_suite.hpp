@@ -73,18 +73,21 @@ inline ProbeResults run_probes(const ProbeData& data, const ProbeSuiteOptions& o
 }
 
 // The probe-free floor on the same splits: the training mean and the majority
-// class (the linear columns stay empty: there is no probe).
+// class. The mean is the floor of both regression probes (each starts there:
+// the MLP's head at zero, the linear probe at W = 0), so it fills the linear
+// columns too, and a paired comparison with it reads either probe.
 inline ProbeResults run_mean_predictor(const ProbeData& data, const ProbeSuiteOptions& o, uint64_t seed) {
   ProbeResults r;
   r.seed = seed;
-  auto domain = [&](const ProbeSamples& s, double* mse, double* acc, int64_t* nt, int64_t* nv) {
+  auto domain = [&](const ProbeSamples& s, double* mse, double* lin, double* acc, int64_t* nt, int64_t* nv) {
     probe_detail::with_split(s, o.val_fraction, seed, nt, nv, [&](const ProbeSamples& tr, const ProbeSamples& va) {
       *mse = mean_predictor_mse(tr.targets, va.targets);
+      if (o.linear_probe) *lin = *mse;
       *acc = majority_accuracy(tr.classes, va.classes, s.num_classes);
     });
   };
-  domain(data.robot, &r.robot_mse, &r.robot_accuracy, &r.robot_train, &r.robot_val);
-  domain(data.human, &r.human_mse, &r.human_accuracy, &r.human_train, &r.human_val);
+  domain(data.robot, &r.robot_mse, &r.robot_linear_mse, &r.robot_accuracy, &r.robot_train, &r.robot_val);
+  domain(data.human, &r.human_mse, &r.human_linear_mse, &r.human_accuracy, &r.human_train, &r.human_val);
   probe_detail::finish_average(r);
   return r;
 }

@@ -1,6 +1,6 @@
 #pragma once
 // LARYBench's regression probe: flattened latent code -> standardized action.
-//   x -> LayerNorm -> Linear -> ReLU -> 2 × [h + ReLU(Linear(LayerNorm(h)))]
+//   x (standardized per dimension) -> LayerNorm -> Linear -> ReLU -> 2 × [h + ReLU(Linear(LayerNorm(h)))]
 //     -> LayerNorm -> Linear
 // trained with the Huber loss (δ = 1) and AdamW on targets standardized with
 // training-split statistics; the metric is the MSE on the standardized
@@ -79,12 +79,19 @@ inline RegressionProbeResult fit_regression_probe(const strata::Tensor<float>& t
                                                   const strata::Tensor<float>& val_codes,
                                                   const strata::Tensor<float>& val_targets,
                                                   const RegressionProbeOptions& o = {}) {
-  const strata::Tensor<float> xtr = probe_detail::flatten_codes(train_codes), xva = probe_detail::flatten_codes(val_codes);
-  if (xtr.size(0) < 1 || xva.size(0) < 1 || train_targets.size(0) != xtr.size(0) || val_targets.size(0) != xva.size(0) ||
-      xtr.size(1) != xva.size(1))
-    throw std::invalid_argument("fit_regression_probe: codes and targets disagree (train " + xtr.shape().str() + " vs " +
-                                train_targets.shape().str() + ", val " + xva.shape().str() + " vs " +
+  const strata::Tensor<float> ctr = probe_detail::flatten_codes(train_codes), cva = probe_detail::flatten_codes(val_codes);
+  if (ctr.size(0) < 1 || cva.size(0) < 1 || train_targets.size(0) != ctr.size(0) || val_targets.size(0) != cva.size(0) ||
+      ctr.size(1) != cva.size(1))
+    throw std::invalid_argument("fit_regression_probe: codes and targets disagree (train " + ctr.shape().str() + " vs " +
+                                train_targets.shape().str() + ", val " + cva.shape().str() + " vs " +
                                 val_targets.shape().str() + ")");
+  // Inputs standardized per code dimension, as the linear probe's are: the
+  // probe's first LayerNorm normalizes each row as a whole, which leaves a
+  // dimension that varies little across clips beside one that varies much
+  // (an untrained IDM's codes are such a mix: the MLP read them worse than the
+  // linear probe did).
+  const Standardizer<float> sx = Standardizer<float>::fit(ctr);
+  const strata::Tensor<float> xtr = sx.transform(ctr), xva = sx.transform(cva);
   const Standardizer<float> st = Standardizer<float>::fit(train_targets);
   const strata::Tensor<float> ytr = st.transform(train_targets), yva = st.transform(val_targets);
   strata::Generator gen(o.fit.seed * 2 + 1);

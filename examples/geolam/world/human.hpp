@@ -71,6 +71,19 @@ struct HumanClip {
 
 HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed);
 
+// The paired-confounder test's second rendering: the same clip (scene,
+// appearance, script, so the same hand and object motion in the world) seen
+// through one changed confounder — another table covering for the whole clip,
+// another light drift at the configuration's largest rates, or camera shake at
+// its largest amplitudes added to the clip's camera motion. `change_seed`
+// draws the change. The script is planned under the original cameras, so the
+// motion does not depend on the change; the record's camera poses are the
+// changed ones (shake moves the camera, so camera-frame labels move slightly).
+enum class AppearanceChange { TableCovering, LightDrift, CameraShake };
+inline constexpr int kNumAppearanceChanges = 3;
+const char* to_string(AppearanceChange c);
+HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed, AppearanceChange change, uint64_t change_seed);
+
 // Ground truth of the interval [t, t+k] (0 <= t, k >= 1, t + k < T):
 //   displacement_world  hand position at t+k minus at t
 //   rotation_world      axis-angle vector of R_{t+k} · R_tᵀ (hand rotations)
@@ -96,8 +109,66 @@ HumanIntervalLabel interval_label(const HumanClip& clip, int t, int k);
 
 // ---------------------------------------------------------------- inline definitions
 
+namespace human_detail {
+
+struct ChangeRequest {
+  AppearanceChange change;
+  uint64_t seed;
+};
+
+// What the frames are rendered under: the clip's own confounders, or those
+// with one of them replaced (make_human_clip's second overload).
+inline HumanConfounders rendered_confounders(const HumanClipConfig& config, const HumanConfounders& own,
+                                             const ChangeRequest* request) {
+  if (request == nullptr) return own;
+  strata::Generator gen(request->seed);
+  Sampler rng(gen);
+  HumanConfounders c = own;
+  switch (request->change) {
+    case AppearanceChange::TableCovering:
+      c.table_after = random_table_material(rng);
+      c.table_change_time = 0.0;  // from the first frame on
+      break;
+    case AppearanceChange::LightDrift:
+      c.light_drift = true;
+      c.light = LightDrift{rng.sign() * config.max_light_yaw_deg_per_s * kDeg,
+                           rng.sign() * config.max_light_intensity_per_s};
+      break;
+    case AppearanceChange::CameraShake:
+      c.shake = true;
+      sample_shake(c.camera, rng);
+      c.camera.shake_angle = config.max_shake_deg * kDeg;
+      c.camera.shake_offset = config.max_shake_m;
+      break;
+  }
+  return c;
+}
+
+inline HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed, const ChangeRequest* request);
+
+}  // namespace human_detail
+
+inline const char* to_string(AppearanceChange c) {
+  switch (c) {
+    case AppearanceChange::TableCovering: return "table covering";
+    case AppearanceChange::LightDrift: return "light drift";
+    case AppearanceChange::CameraShake: return "camera shake";
+  }
+  return "?";
+}
+
 inline HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed) {
-  using namespace human_detail;
+  return human_detail::make_human_clip(config, seed, nullptr);
+}
+
+inline HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed, AppearanceChange change,
+                                 uint64_t change_seed) {
+  const human_detail::ChangeRequest request{change, change_seed};
+  return human_detail::make_human_clip(config, seed, &request);
+}
+
+inline HumanClip human_detail::make_human_clip(const HumanClipConfig& config, uint64_t seed,
+                                               const ChangeRequest* request) {
   config.validate();
   // Independent streams for the scene, the appearance, the confounders and the
   // script, so that e.g. a confounder switched off leaves the scene as it was.
@@ -141,6 +212,11 @@ inline HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed) {
   for (const Body& b : hand_bodies(clip.hand, h0, 0)) add_body(base, b);
   const int first_id = base.bodies[static_cast<size_t>(clip.hand_first_body)].id;
 
+  // The frames: the script's poses under the confounders they are rendered with.
+  const HumanConfounders shown = rendered_confounders(config, conf, request);
+  if (request != nullptr)
+    for (int f = 0; f < T; ++f) cameras[static_cast<size_t>(f)] = camera_at(base.camera, shown.camera, f / config.fps);
+
   HumanRecord& rec = clip.record;
   clip.states.reserve(static_cast<size_t>(T));
   for (int f = 0; f < T; ++f) {
@@ -153,8 +229,8 @@ inline HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed) {
     for (int p = 0; p < kHandParts; ++p)
       s.bodies[static_cast<size_t>(clip.hand_first_body + p)] = parts[static_cast<size_t>(p)];
     s.camera = cameras[fs];
-    s.light = light_at(base.light, conf.light, t);
-    if (conf.table_change_time >= 0 && t >= conf.table_change_time) s.bodies[0].material = conf.table_after;
+    s.light = light_at(base.light, shown.light, t);
+    if (shown.table_change_time >= 0 && t >= shown.table_change_time) s.bodies[0].material = shown.table_after;
     clip.states.push_back(std::move(s));
 
     rec.hand_position.push_back(script.hand[fs].position);
@@ -163,6 +239,7 @@ inline HumanClip make_human_clip(const HumanClipConfig& config, uint64_t seed) {
     rec.camera_rotation.push_back(cameras[fs].pose.R);
     rec.motion_class.push_back(f + 1 < T ? script.step_class[fs] : script.step_class[fs - 1]);
   }
+  clip.confounders = shown;
   return clip;
 }
 
