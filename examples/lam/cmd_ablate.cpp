@@ -12,6 +12,7 @@
 //   <row>/seed-<s>/          a training run folder (checkpoints/, metrics.jsonl, encoder.safetensors)
 //   <row>/seed-<s>/probe.json  that run's probe results: the unit is finished
 //   ablation.md, ablation.json  the table so far (rewritten after every unit)
+//   ablation.png             robot probe MSE per row with 95 % t-intervals (with gnuplot)
 //   qualitative.png          I^t | pixel-only Î | full Î | I^{t+k} (first seed's checkpoints)
 // Resumable: a unit with probe.json is skipped; a unit with a run folder
 // continues its training from the newest checkpoint (--resume auto).
@@ -34,6 +35,7 @@
 #include "geolam/lam/lam_export.hpp"
 #include "geolam/lam/lam_trainer.hpp"
 #include "geolam/probe/paired_difference.hpp"
+#include "geolam/probe/probe_plot.hpp"
 #include "geolam/probe/probe_report.hpp"
 #include "geolam/probe/probe_suite.hpp"
 #include "geolam/probe/qualitative.hpp"
@@ -175,6 +177,12 @@ class Ablation {
     }
     write_tables();
     figure();
+    const std::string png = (fs::path(a_.out) / "ablation.png").string();
+    std::string why;
+    if (geolam::plot_probe_rows(results_, png, &why))
+      std::cerr << "geolam_lam ablate: wrote " << png << " (robot probe MSE per row, 95 % t-intervals)\n";
+    else
+      std::cerr << "geolam_lam ablate: no " << png << " (" << why << ")\n";
     std::cout << geolam::markdown_table(results_) << "\n" << geolam::markdown_paired(results_, comparisons());
     std::cerr << "geolam_lam ablate: done in "
               << fmt_minutes(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count())

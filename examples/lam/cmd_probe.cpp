@@ -49,7 +49,8 @@ void run_probe(const ProbeArgs& a) {
   geolam::ResultRow row{a.name.empty() ? fs::path(a.encoder).parent_path().filename().string() : a.name, {}};
   if (row.name.empty()) row.name = "encoder";
   geolam::ResultRow floor{"mean predictor", {}};
-  // The paired-confounder ratios depend on the encoder alone, not on a probe seed.
+  // The paired-confounder ratios depend on the encoder alone, not on a probe
+  // seed: every run carries the same, and the table shows them once.
   std::optional<geolam::ConfounderRatios> confounders;
   if (const auto pairs = geolam::cli::confounder_pairs_for(dataset, a.flags, enc.image_size()))
     confounders = geolam::confounder_ratios(
@@ -65,7 +66,7 @@ void run_probe(const ProbeArgs& a) {
   const std::vector<geolam::ResultRow> rows{row, floor};
   const std::string table = geolam::markdown_table(rows) +
                             (confounders ? "\nPaired-confounder distance ratios:\n\n" +
-                                               geolam::markdown_confounder_table({row})
+                                               geolam::markdown_confounder_table({{row.name, {row.runs.front()}}})
                                          : std::string());
   std::cout << table;
   if (!a.out.empty()) {

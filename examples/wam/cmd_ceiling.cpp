@@ -13,9 +13,12 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/common/output_path.hpp"
+#include "geolam/common/text_file.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
 #include "geolam/wam/perception_ceiling.hpp"
 #include "geolam/world/rollout.hpp"
@@ -29,6 +32,7 @@ struct CeilingArgs {
   geolam::BowlProbeOptions probe;
   int trials = 100;
   std::string task = "calibrated";
+  std::string out;  // results JSON; empty: print only
   geolam::cli::RunFlags run;
 };
 
@@ -53,6 +57,7 @@ void run_ceiling(const CeilingArgs& a) {
   std::printf("| domain | probe error at the start, x / y (cm, RMS) | success | rate | Wilson 95 %% | grasped |\n"
               "|---|---|---|---|---|---|\n");
   geolam::PerceptionCeilingPolicy ceiling(probe);
+  nlohmann::json domains = nlohmann::json::object();
   for (geolam::Domain d : {geolam::Domain::InDomain, geolam::Domain::OutOfDomain}) {
     const auto scenes = geolam::evaluation_scenes(d, a.trials, physics);
     double ex = 0, ey = 0;
@@ -68,6 +73,22 @@ void run_ceiling(const CeilingArgs& a) {
                 100 * std::sqrt(ex / a.trials), 100 * std::sqrt(ey / a.trials), static_cast<long long>(r.successes),
                 a.trials, 100 * r.success_rate, 100 * r.ci95.lo, 100 * r.ci95.hi, static_cast<long long>(r.grasps),
                 a.trials);
+    domains[geolam::to_string(d)] = {{"successes", r.successes}, {"trials", a.trials},
+                                     {"success_rate", r.success_rate}, {"ci95_lo", r.ci95.lo},
+                                     {"ci95_hi", r.ci95.hi}, {"grasps", r.grasps},
+                                     {"probe_rms_x", std::sqrt(ex / a.trials)}, {"probe_rms_y", std::sqrt(ey / a.trials)}};
+  }
+  if (!a.out.empty()) {
+    const nlohmann::json j = {{"ev", a.ev},
+                              {"probe", a.probe_kind},
+                              {"layouts", po.layouts},
+                              {"frames_per_layout", po.frames_per_layout},
+                              {"ridge", po.ridge},
+                              {"task", a.task},
+                              {"fit_seconds", fit_s},
+                              {"domains", domains}};
+    geolam::write_text_atomic(a.out, j.dump(2) + "\n");
+    std::printf("\nwrote %s\n", a.out.c_str());
   }
 }
 
@@ -110,8 +131,12 @@ const geolam::cli::RegisterCommand register_ceiling{55, [](CLI::App& app) {
   sub->add_option("--task", args->task, "Task variant: calibrated or strict")
       ->check(CLI::IsMember({"calibrated", "strict"}))
       ->capture_default_str();
+  sub->add_option("--out", args->out, "Also write the results as JSON to this file (for plot-layouts)");
   args->run.add_to(sub);
-  sub->callback([args] { run_ceiling(*args); });
+  sub->callback([args] {
+    if (!args->out.empty()) geolam::check_output_file(args->out, "--out");
+    run_ceiling(*args);
+  });
 }};
 
 }  // namespace

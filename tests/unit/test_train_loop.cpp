@@ -43,6 +43,7 @@ struct RunSpec {
   int64_t raise_at = -1;  // raise SIGINT after this many steps
   double lr = 1e-2;       // part of the identity
   bool poison = false;    // the step at 5 reports a NaN loss
+  std::string curves{};   // the curves' PNG (empty: none)
   train::RunRank rank{};
 };
 
@@ -69,6 +70,7 @@ Outcome run(const RunSpec& s) {
                                 .resume = s.resume,
                                 .eval_every = s.eval_every,
                                 .metrics = (s.dir / "metrics.jsonl").string(),
+                                .curves = s.curves,
                                 .progress = false,
                                 .project_after = 0,
                                 .rank = s.rank,
@@ -174,6 +176,21 @@ TEST(TrainLoop, EvaluatesAndCheckpointsWhereTheOptionsSay) {
   EXPECT_EQ(again.result.checkpoint, o.result.checkpoint);
   EXPECT_EQ(fs::last_write_time(o.result.checkpoint), before);
   EXPECT_EQ(again.params, o.params);
+  fs::remove_all(d);
+}
+
+TEST(TrainLoop, DrawsItsCurvesAtTheEndWhenAsked) {
+  const fs::path d = fresh_dir("curves");
+  const std::string png = (d / "curves.png").string();
+  const Outcome o = run({.dir = d, .curves = png});
+  if (std::system("command -v gnuplot > /dev/null 2>&1") != 0) {
+    EXPECT_FALSE(fs::exists(png));  // no gnuplot: a note, never a failed run
+    EXPECT_NE(o.log.find("no training curves"), std::string::npos) << o.log;
+  } else {
+    ASSERT_TRUE(fs::exists(png)) << o.log;
+    EXPECT_GT(fs::file_size(png), 100u);
+  }
+  EXPECT_EQ(o.result.steps, 12);
   fs::remove_all(d);
 }
 

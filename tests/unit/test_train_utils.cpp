@@ -437,6 +437,34 @@ TEST(Plot, LossCurvesToPng) {
   }
 }
 
+TEST(Plot, PointsWithErrorBarsAndLabelledTicks) {
+  if (std::system("command -v gnuplot > /dev/null 2>&1") != 0) GTEST_SKIP() << "gnuplot not installed";
+  auto d = temp_dir("points");
+  const std::string png = (d / "points.png").string();
+  std::string why;
+  ASSERT_TRUE(plot_points({{.title = "with intervals", .x = {250, 500, 1000}, .y = {42, 50, 80}, .lo = {29, 37, 67},
+                            .hi = {56, 63, 89}},
+                           {.title = "plain", .x = {250, 1000}, .y = {10, 20}}},
+                          png, {.title = "t", .xlabel = "layouts", .ylabel = "%", .log_x = true, .y_min = 0, .y_max = 100,
+                           .width = 300, .height = 220},
+                          &why))
+      << why;
+  auto bytes = read_bytes(png);
+  ASSERT_GT(bytes.size(), 33u);
+  EXPECT_EQ(std::string(bytes.begin() + 1, bytes.begin() + 4), "PNG");
+  EXPECT_EQ(be32(&bytes[16]), 300u);
+  EXPECT_EQ(be32(&bytes[20]), 220u);
+  // Labelled ticks (rows of a table).
+  ASSERT_TRUE(plot_points({{.title = "rows", .x = {0, 1}, .y = {0.4, 0.5}, .lo = {0.3, 0.45}, .hi = {0.5, 0.55}}},
+                          png, {.lines = false, .xtics = {{0, "full"}, {1, "it's pixel"}}}, &why))
+      << why;
+  // Malformed series are refused before gnuplot runs.
+  EXPECT_FALSE(plot_points({{.title = "bad", .x = {1, 2}, .y = {1}}}, png, {}, &why));
+  EXPECT_NE(why.find("bad"), std::string::npos) << why;
+  EXPECT_FALSE(plot_points({{.title = "bars", .x = {1, 2}, .y = {1, 2}, .lo = {0}}}, png, {}, &why));
+  EXPECT_FALSE(plot_points({}, png, {}, &why));
+}
+
 TEST(Plot, MissingGnuplotReturnsFalseWithMessage) {
   auto d = temp_dir("nognuplot");
   const std::string m = (d / "m.jsonl").string();

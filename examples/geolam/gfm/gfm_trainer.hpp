@@ -145,6 +145,10 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
                                         .resume = a.resume,
                                         .eval_every = a.eval_every,
                                         .metrics = a.metrics,
+                                        .curves = a.metrics.empty()
+                                                      ? std::string()
+                                                      : std::filesystem::path(a.metrics).replace_extension(".png").string(),
+                                        .curve_keys = {"loss", "depth_l1", "normal_cos", "rgb_mse"},
                                         .log_every = a.log_every},
                                        state, run_config);
   strata::train::Prefetcher<GfmBatch> loader(*sampler, make_batch, a.prefetch);

@@ -69,6 +69,7 @@ struct LamTrainResult {
 
 inline constexpr const char* kLamRunCheckpoints = "checkpoints";
 inline constexpr const char* kLamRunMetrics = "metrics.jsonl";
+inline constexpr const char* kLamRunCurves = "curves.png";  // the loss and held-out curves (with gnuplot)
 inline constexpr const char* kLamRunEncoder = "encoder.safetensors";
 
 namespace lam_train_detail {
@@ -287,6 +288,9 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
                                         .resume = o.resume,
                                         .eval_every = o.eval_every,
                                         .metrics = result.metrics,
+                                        .curves = (fs::path(o.out) / kLamRunCurves).string(),
+                                        .curve_keys = {"loss", "pixel_own", "pixel_shuffled", "pixel_copy", "geo",
+                                                       "geo_mean"},
                                         .progress = o.progress,
                                         .log_every = o.log_every,
                                         .on_step = o.on_step},

@@ -197,6 +197,8 @@ inline StateTrainResult train_state_policy(const StateTrainOptions& o) {
                                         .resume = t.resume,
                                         .eval_every = t.eval_every,
                                         .metrics = result.metrics,
+                                        .curves = (fs::path(t.out) / kWamRunCurves).string(),
+                                        .curve_keys = {"loss", "action_mse"},
                                         .progress = t.progress,
                                         .log_every = t.log_every,
                                         .project_after = wam_train_detail::kProjectAfter,

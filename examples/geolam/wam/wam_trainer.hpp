@@ -171,6 +171,7 @@ struct WamTrainResult {
 
 inline constexpr const char* kWamRunCheckpoints = "checkpoints";
 inline constexpr const char* kWamRunMetrics = "metrics.jsonl";
+inline constexpr const char* kWamRunCurves = "curves.png";  // the loss and held-out curves (with gnuplot)
 inline constexpr const char* kWamRunArtifact = "wam.safetensors";
 
 namespace wam_train_detail {
@@ -321,6 +322,8 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
                                         .resume = o.resume,
                                         .eval_every = o.eval_every,
                                         .metrics = result.metrics,
+                                        .curves = (fs::path(o.out) / kWamRunCurves).string(),
+                                        .curve_keys = {"loss", "action_mse", "mean_predictor_mse"},
                                         .progress = o.progress,
                                         .log_every = o.log_every,
                                         .project_after = kProjectAfter,

@@ -65,6 +65,7 @@
 #include "../io/checkpoint.hpp"
 #include "loader.hpp"
 #include "metrics.hpp"
+#include "plot.hpp"
 #include "progress.hpp"
 #include "resume.hpp"
 #include "signals.hpp"
@@ -88,6 +89,8 @@ struct LoopOptions {
   std::string resume = "none";  // none, auto or a checkpoint path (the policy above)
   int64_t eval_every = 0;       // 0: at the start and the end only
   std::string metrics{};        // JSON Lines file of train and eval rows; empty: none (appended to on resume)
+  std::string curves{};         // PNG of the metrics' curves at the end (plot.hpp; needs gnuplot); empty: none
+  std::vector<std::string> curve_keys{"loss"};  // the keys the curves show, per split (log scale)
   bool progress = true;         // the progress bar on stderr
   int64_t log_every = 100;      // progress lines when stderr is not a terminal
   int64_t project_after = 20;   // print the projected total after this many steps (0: never)
@@ -326,6 +329,12 @@ class TrainLoop {
     // or as the checkpoint this invocation resumed from and did not move past.
     if (saved_at != step_ && (ran || resumed_from_.empty())) save(step_);
     r.steps = step_;
+    if (log && !o_.curves.empty()) {
+      log.reset();  // flushed and closed before gnuplot reads it
+      std::string why;
+      if (!plot_metrics(o_.metrics, o_.curves, {.keys = o_.curve_keys, .title = o_.name, .log_y = true}, &why))
+        say() << o_.name << ": no training curves (" << why << ")\n";
+    }
     return r;
   }
 
