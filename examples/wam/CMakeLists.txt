@@ -1,5 +1,6 @@
 # GeoLAM world-action model program.
-#   geolam_wam  encoder | cache | prior | train | eval | latency | visualize | compare
+#   geolam_wam  encoder | cache | prior | train | eval | ceiling | latency | visualize | compare |
+#               plot-layouts | plot-curves
 #               (one cmd_*.cpp per subcommand, registered through geolam/cli/commands.hpp)
 if(TARGET CLI11::CLI11)
   file(GLOB _geolam_wam_commands CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cpp")
