@@ -323,6 +323,47 @@ TEST(Safetensors, EveryMalformedFileIsAnIoErrorSayingWhatIsWrong) {
   for (const auto& c : strata_cases::safetensors_valid()) EXPECT_NO_THROW(SafetensorsFile::from_bytes(c.bytes)) << c.name;
 }
 
+// A file of `n` empty tensors (or `n` metadata entries), built by hand.
+std::string many_entries_file(std::size_t tensors, std::size_t metadata) {
+  std::string h = "{";
+  if (metadata > 0) {
+    h += "\"__metadata__\":{";
+    for (std::size_t i = 0; i < metadata; ++i) h += (i ? ",\"m" : "\"m") + std::to_string(i) + "\":\"\"";
+    h += "}";
+  }
+  for (std::size_t i = 0; i < tensors; ++i)
+    h += (i || metadata ? ",\"t" : "\"t") + std::to_string(i) + "\":{\"dtype\":\"F32\",\"shape\":[0],\"data_offsets\":[0,0]}";
+  h += "}";
+  while (h.size() % 8 != 0) h += ' ';
+  std::string f(8, '\0');
+  for (int i = 0; i < 8; ++i) f[static_cast<std::size_t>(i)] = static_cast<char>((h.size() >> (8 * i)) & 0xff);
+  return f + h;
+}
+
+TEST(Safetensors, TensorAndMetadataCountsAreBounded) {
+  // At the limits: opened.
+  EXPECT_EQ(SafetensorsFile::from_bytes(many_entries_file(io::kSafetensorsMaxTensors, 0)).size(),
+            io::kSafetensorsMaxTensors);
+  EXPECT_EQ(SafetensorsFile::from_bytes(many_entries_file(1, io::kSafetensorsMaxMetadata)).metadata().size(),
+            io::kSafetensorsMaxMetadata);
+  // One past, and a million (a 58 MB header): refused, saying which limit.
+  for (std::size_t n : {io::kSafetensorsMaxTensors + 1, std::size_t{1'000'000}}) {
+    try {
+      SafetensorsFile::from_bytes(many_entries_file(n, 0), "many.safetensors");
+      ADD_FAILURE() << n << " tensors accepted";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find("more than 262144 tensors"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("many.safetensors"), std::string::npos) << e.what();
+    }
+  }
+  try {
+    SafetensorsFile::from_bytes(many_entries_file(1, io::kSafetensorsMaxMetadata + 1));
+    ADD_FAILURE() << "metadata past the limit accepted";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("more than 65536 entries"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Safetensors, FileErrorsNameThePath) {
   try {
     SafetensorsFile f("/nonexistent/model.safetensors");

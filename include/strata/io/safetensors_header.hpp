@@ -9,6 +9,13 @@
 /// most 8 dimensions per tensor, nesting is bounded (serde_json, which the
 /// reference uses, stops at 128 levels), and a wrong value stops the parse at
 /// once with a sentence saying what is wrong.
+///
+/// What opening a file may allocate is bounded: the names and metadata strings
+/// (no more than the header's own bytes, itself at most 100 MB), plus about
+/// 256 bytes per tensor entry and 128 per metadata entry, with at most
+/// kSafetensorsMaxTensors tensors and kSafetensorsMaxMetadata metadata entries:
+/// at most about 75 MB beyond the header. A header past either count is
+/// refused with an error that says which limit it crossed.
 #include <cstdint>
 #include <limits>
 #include <map>
@@ -25,6 +32,12 @@
 namespace strata::io {
 
 using Metadata = std::map<std::string, std::string>;
+
+/// Most tensors one file may declare (2^18; the largest single-file
+/// checkpoints we know of hold a few tens of thousands).
+inline constexpr std::size_t kSafetensorsMaxTensors = std::size_t{1} << 18;
+/// Most `__metadata__` entries one file may hold.
+inline constexpr std::size_t kSafetensorsMaxMetadata = std::size_t{1} << 16;
 
 struct SafetensorsInfo {
   FileDtype dtype = FileDtype::f32;
@@ -115,11 +128,17 @@ class SafetensorsHeaderSax {
           return true;
         }
         if (tensors_.count(k) != 0) return fail("the header names ", quote_untrusted(k), " twice");
+        if (tensors_.size() >= kSafetensorsMaxTensors)
+          return fail("the header declares more than ", kSafetensorsMaxTensors,
+                      " tensors, the limit that bounds what opening a file allocates");
         name_ = std::move(k);
         state_ = State::entry_open;
         return true;
       case State::meta_key:
         if (metadata_.count(k) != 0) return fail("__metadata__ has the key ", quote_untrusted(k), " twice");
+        if (metadata_.size() >= kSafetensorsMaxMetadata)
+          return fail("__metadata__ has more than ", kSafetensorsMaxMetadata,
+                      " entries, the limit that bounds what opening a file allocates");
         key_ = std::move(k);
         state_ = State::meta_value;
         return true;
