@@ -184,9 +184,9 @@ inline bool plot_metrics(const std::string& metrics_path, const std::string& png
 
   std::vector<std::vector<std::vector<double>>> sets;
   for (const auto& [name, pts] : series) {
-    std::vector<std::vector<double>> rows;
-    for (const auto& [x, y] : pts) rows.push_back({x, y});
-    sets.push_back(std::move(rows));
+    std::vector<std::vector<double>> points;
+    for (const auto& [x, y] : pts) points.push_back({x, y});
+    sets.push_back(std::move(points));
   }
   std::string preamble = "set xlabel " + detail::gnuplot_quote(o.x) + " noenhanced\n";
   if (o.log_y) preamble += "set logscale y\n";
