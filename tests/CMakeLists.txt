@@ -179,7 +179,7 @@ set(STRATA_TESTS
   "test_optim|unit|unit/test_optim.cpp+unit/test_schedule.cpp+unit/test_clip.cpp+unit/test_ema.cpp"
   "test_optim_torch|unit|unit/test_adamw_torch.cpp|torch"
   "test_nlopt|unit|unit/test_nlopt.cpp|strata::nlopt"
-  "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp,unit/test_checksums.cpp"
+  "test_io|unit|unit/test_safetensors.cpp,unit/test_npy.cpp,unit/test_checksums.cpp+unit/test_json_file.cpp+unit/test_staged_folder.cpp"
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
   "test_train|unit|unit/test_train_utils.cpp+unit/test_train_loop.cpp"
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"

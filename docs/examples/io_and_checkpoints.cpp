@@ -111,6 +111,23 @@ int main() {
     expect(manager.latest() == manager.path_for(200), "latest() passes over a file that does not open");
   }
 
+  // ---- a folder that appears whole: staged beside its target, renamed into place
+  const fs::path out = dir / "dataset";
+  {
+    io::StagedFolder folder(out.string());  // refuses a target that exists and is not empty
+    io::write_json_file((folder.path() / "manifest.json").string(), nlohmann::json{{"files", {"a.bin"}}});
+    expect(!fs::exists(out), "nothing at the target before commit()");
+    folder.commit();
+  }
+  expect(io::read_json_file((out / "manifest.json").string())["files"][0] == "a.bin", "the committed folder");
+  {
+    std::string text = io::read_file((out / "manifest.json").string());
+    text[text.find("a.bin")] = 'b';  // one changed byte
+    io::write_file((out / "manifest.json").string(), text);
+  }
+  expect(throws<IoError>([&] { io::read_json_file((out / "manifest.json").string()); }),
+         "a JSON file whose bytes disagree with its digest");
+
   fs::remove_all(dir);
   if (failures) return 1;
   std::printf("io and checkpoints: all checks passed\n");

@@ -23,14 +23,21 @@ struct FromVideosArgs {
   int size = geolam::kFrameSize;
   geolam::VideoImportOptions import{};
   bool no_crop = false;
+  bool verbose = false;
   std::string resize = "area";
 };
 
 inline CLI::App* add_from_videos(CLI::App& app, FromVideosArgs& a) {
   CLI::App* cmd = app.add_subcommand(
       "from-videos", "Turn video files (mp4, avi, mov, mkv, webm) into episodes of kind video (RGB frames only)");
+  cmd->footer("Containers accepted: MP4/MOV (and 3GP/M4A), Matroska/WebM, AVI; anything else FFmpeg can open (text, "
+              "images, raw streams) is refused. A video whose decoded frames differ from its container's frame count, "
+              "duration or rate by more than 5 % (and 2 frames) is imported with a warning, with the rate its "
+              "timestamps give; --strict refuses it.");
   cmd->add_option("input", a.input, "A folder of videos (sorted by name) or one video file")->required();
-  cmd->add_option("--out", a.out, "Dataset folder to write (created if missing)")->required();
+  cmd->add_option("--out", a.out,
+                  "Dataset folder to write: new or empty (built beside it and renamed into place when complete)")
+      ->required();
   cmd->add_option("--size", a.size, "Frame width and height in pixels (the model resolution)")
       ->check(CLI::Range(8, 1024));
   cmd->add_option("--fps", a.import.target_fps,
@@ -50,9 +57,11 @@ inline CLI::App* add_from_videos(CLI::App& app, FromVideosArgs& a) {
   cmd->add_option("--threads", a.import.threads, "Decoder threads per video (0 = FFmpeg's choice)")
       ->check(CLI::Range(0, 64));
   cmd->add_flag("--recursive", a.import.recursive, "Also take the videos in subfolders");
-  cmd->add_flag("--strict", a.import.strict, "Fail on the first video that cannot be decoded instead of skipping it");
-  cmd->add_flag("--force", a.import.force,
-                "Write into a non-empty folder, first deleting its manifest.json and episode_* files");
+  cmd->add_flag("--strict", a.import.strict,
+                "Fail on the first video that cannot be decoded, or whose frames disagree with its container's frame "
+                "count, duration or rate, instead of skipping or warning");
+  cmd->add_flag("--force", a.import.force, "Replace an existing dataset folder (all of it) once the new one is complete");
+  cmd->add_flag("--verbose", a.verbose, "Show FFmpeg's own log lines (quiet by default: the errors say what failed)");
   return cmd;
 }
 
@@ -65,7 +74,9 @@ inline int run_from_videos(FromVideosArgs a) {
   std::snprintf(fps, sizeof fps, "%g", a.import.target_fps);
   a.import.generator = "geolam_data from-videos --size " + std::to_string(a.size) + " --fps " + fps +
                        (a.no_crop ? " --no-crop" : "") + " --resize " + a.resize;
-  av_log_set_level(AV_LOG_ERROR);  // FFmpeg's warnings (format guesses, ...) would drown the progress lines
+  // FFmpeg's own lines (format guesses, decoder complaints) would drown the
+  // progress and repeat what our errors say in FFmpeg's words.
+  av_log_set_level(a.verbose ? AV_LOG_INFO : AV_LOG_QUIET);
   if (a.import.episode_frames != 0 && a.import.episode_frames < a.import.min_frames) {
     std::fprintf(stderr, "geolam_data: --episode-frames (%lld) must be 0 or >= --min-frames (%lld)\n",
                  static_cast<long long>(a.import.episode_frames), static_cast<long long>(a.import.min_frames));

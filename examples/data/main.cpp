@@ -101,7 +101,8 @@ std::string human_bytes(uintmax_t b) {
 int run_generate(const GenerateArgs& a) {
   if (a.human + a.robot == 0) throw std::runtime_error("nothing to generate: pass --human N and/or --robot M");
   if (a.threads > 0) strata::set_num_threads(a.threads);
-  geolam::prepare_dataset_folder(a.out, a.force, "--out");
+  strata::io::StagedFolder folder = geolam::stage_dataset_folder(a.out, a.force, "--out");
+  const std::string staged = folder.path().string();
 
   std::vector<Job> jobs;
   for (int64_t i = 0; i < a.human; ++i)
@@ -128,7 +129,7 @@ int run_generate(const GenerateArgs& a) {
         try {
           const geolam::Episode e = make_episode(a, jobs[s]);
           const std::string file = geolam::episode_file_name(i);
-          geolam::save_episode((fs::path(a.out) / file).string(), e);
+          geolam::save_episode((fs::path(staged) / file).string(), e);
           entries[s] = geolam::manifest_entry(e, file);
         } catch (const std::exception& ex) {  // parallel_for's body must not throw
           errors[s] = ex.what();
@@ -147,7 +148,8 @@ int run_generate(const GenerateArgs& a) {
   m.generator = std::string(kGenerator) + " generate --seed " + std::to_string(a.seed) + " --domain " + a.domain +
                 " --frames " + std::to_string(a.frames) + " --size " + std::to_string(a.size);
   m.episodes = std::move(entries);
-  geolam::write_manifest(a.out, m);
+  geolam::write_manifest(staged, m);
+  folder.commit();  // the dataset appears whole, manifest and all
 
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   int64_t frames = 0;
@@ -212,7 +214,9 @@ int main(int argc, char** argv) {
 
   GenerateArgs g;
   CLI::App* gen = app.add_subcommand("generate", "Generate human clips and robot demonstrations from the synthetic world");
-  gen->add_option("--out", g.out, "Dataset folder to write (created if missing)")->required();
+  gen->add_option("--out", g.out,
+                  "Dataset folder to write: new or empty (built beside it and renamed into place when complete)")
+      ->required();
   gen->add_option("--human", g.human, "Number of human clips (hand manipulating objects, action-free)")
       ->check(CLI::NonNegativeNumber);
   gen->add_option("--robot", g.robot, "Number of robot demonstrations (scripted expert, bowl-to-plate task)")
@@ -235,7 +239,7 @@ int main(int argc, char** argv) {
   gen->add_option("--threads", g.threads, "Worker threads (default: physical cores); the output does not depend on it")
       ->check(CLI::Range(1, 1024));
   gen->add_flag("--force", g.force,
-                "Write into a non-empty folder, first deleting its manifest.json and episode_* files");
+                "Replace an existing dataset folder (all of it) once the new one is complete");
 
   std::string info_dir;
   bool verify = false;

@@ -30,6 +30,8 @@
 #include <string>
 #include <vector>
 
+#include <strata/io/json_file.hpp>
+
 #include "geolam/cli/commands.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/lam/lam_export.hpp"
@@ -196,13 +198,13 @@ class Ablation {
     const std::string done = (dir / "probe.json").string();
     if (fs::exists(done)) {
       std::cerr << "geolam_lam ablate: " << spec.key << " seed " << seed << ": finished earlier, skipped\n";
-      return geolam::probe_results_from_json(nlohmann::json::parse(geolam::read_text(done)));
+      return geolam::probe_results_from_json(strata::io::read_json_file(done));
     }
     ++ran_units_;
     fs::create_directories(dir);
     if (!spec.model) {
       geolam::ProbeResults r = geolam::run_mean_predictor(labels_, a_.flags.suite, seed);
-      geolam::write_text_atomic(done, geolam::to_json(r).dump(2) + "\n");
+      strata::io::write_json_file(done, geolam::to_json(r));
       return r;
     }
     const auto t0 = std::chrono::steady_clock::now();
@@ -226,7 +228,7 @@ class Ablation {
     (spec.trained ? trained_units_ : untrained_units_) += 1;
     probe_seconds_ += std::chrono::duration<double>(t2 - t1).count();
     ++probed_units_;
-    geolam::write_text_atomic(done, geolam::to_json(r).dump(2) + "\n");
+    strata::io::write_json_file(done, geolam::to_json(r));
     std::cerr << "geolam_lam ablate: " << spec.key << " seed " << seed << ": robot MSE " << r.robot_mse
               << ", human MSE " << r.human_mse << ", accuracy human " << r.human_accuracy << " robot "
               << r.robot_accuracy << " (" << r.seconds << " s)\n";
@@ -310,7 +312,7 @@ class Ablation {
                               {"rows", geolam::rows_to_json(results_)},
                               {"paired", geolam::paired_to_json(results_, comparisons())}};
     geolam::write_text_atomic((fs::path(a_.out) / "ablation.md").string(), md);
-    geolam::write_text_atomic((fs::path(a_.out) / "ablation.json").string(), j.dump(2) + "\n");
+    strata::io::write_json_file((fs::path(a_.out) / "ablation.json").string(), j);
   }
 
   // The qualitative PNG from the first seed's pixel-only and full checkpoints.

@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include <strata/io/json_file.hpp>
+
 #include "geolam/cli/commands.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/lam/lam_export.hpp"
@@ -78,7 +80,7 @@ void run_probe(const ProbeArgs& a) {
         {"probe", geolam::cli::probe_flags_json(a.flags)},
         {"rows", geolam::rows_to_json(rows)},
         {"seconds", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()}};
-    geolam::write_text_atomic((fs::path(a.out) / "probe.json").string(), j.dump(2) + "\n");
+    strata::io::write_json_file((fs::path(a.out) / "probe.json").string(), j);
     geolam::write_text_atomic((fs::path(a.out) / "probe.md").string(), table);
     std::cerr << "geolam_lam probe: wrote " << (fs::path(a.out) / "probe.json").string() << " and probe.md\n";
   }

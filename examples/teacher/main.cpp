@@ -19,7 +19,6 @@
 #include <cstdio>
 #include <exception>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -32,6 +31,7 @@
 #include "geolam/data/dataset.hpp"
 #include "geolam/teacher/clips.hpp"
 #include "geolam/teacher/synthetic_teacher.hpp"
+#include "geolam/common/output_path.hpp"
 #include "geolam/teacher/teacher_file.hpp"
 #include "geolam/world/human.hpp"
 #include "geolam/world/render.hpp"
@@ -51,6 +51,7 @@ struct Args {
   int threads = 0;
   bool verify = true;
   bool print_config = false;
+  bool force = false;
 };
 
 std::string teacher_file_name(int64_t episode) {
@@ -146,7 +147,9 @@ int run(const Args& a) {
 
   geolam::Dataset data(a.data);
   const std::string out = a.out.empty() ? (fs::path(a.data) / "teacher").string() : a.out;
-  fs::create_directories(out);
+  // Built beside `out` and renamed into place with its index, so a failed run
+  // leaves no teacher folder (or the previous one) for the tokenizer to take.
+  strata::io::StagedFolder folder = geolam::stage_output_folder(out, a.force, "--out");
   const std::string config_json = nlohmann::json(cfg).dump();
 
   Totals tot;
@@ -179,7 +182,7 @@ int run(const Args& a) {
     const geolam::TeacherOutputs o = geolam::synthetic_teacher(states, clips, cfg, *e.seed);
     teacher_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const std::string name = teacher_file_name(i);
-    geolam::save_teacher((fs::path(out) / name).string(), o, {"synthetic", a.data, config_json});
+    geolam::save_teacher((folder.path() / name).string(), o, {"synthetic", a.data, config_json});
     files.push_back({{"file", name}, {"episode", i}, {"episode_file", entry.file}, {"clips", o.clips()}});
     accumulate(o, tot);
     ++tot.episodes;
@@ -187,14 +190,14 @@ int run(const Args& a) {
   }
   bar.finish();
 
-  nlohmann::json index{{"format", "geolam-teacher-index"}, {"version", 1},        {"dataset", a.data},
-                       {"teacher", "synthetic"},           {"config", cfg},       {"strides", a.strides},
-                       {"clips_per_episode", a.clips_per_episode}, {"files", files}, {"skipped", skipped}};
-  {
-    std::ofstream idx(fs::path(out) / "teacher.json");
-    idx << index.dump(2) << "\n";
-    if (!idx) throw std::runtime_error("cannot write '" + (fs::path(out) / "teacher.json").string() + "'");
-  }
+  geolam::write_folder_index(folder.path().string(), geolam::kTeacherIndexFile, geolam::kTeacherIndexFormat, files,
+                             {{"dataset", a.data},
+                              {"teacher", "synthetic"},
+                              {"config", cfg},
+                              {"strides", a.strides},
+                              {"clips_per_episode", a.clips_per_episode},
+                              {"skipped", skipped}});
+  folder.commit();
 
   if (tot.skipped_video > 0)
     std::cerr << "geolam_teacher: skipped " << tot.skipped_video
@@ -218,7 +221,10 @@ int main(int argc, char** argv) {
   CLI::App app{"geolam_teacher: the synthetic 4D teacher (a stand-in for D4RT) over a GeoLAM dataset; "
                "writes one teacher file per episode plus teacher.json (an index)"};
   app.add_option("--data", a.data, "Dataset folder (manifest.json and episode files, from geolam_data)");
-  app.add_option("--out", a.out, "Output folder (default: <data>/teacher; created if missing)");
+  app.add_option("--out", a.out,
+                 "Output folder, new or empty (default: <data>/teacher); built beside it and renamed into place "
+                 "with teacher.json when complete");
+  app.add_flag("--force", a.force, "Replace an existing output folder (all of it) once the new one is complete");
   app.add_option("--strides", a.strides, "Clip strides k to sample from, comma separated")
       ->delimiter(',')
       ->capture_default_str();

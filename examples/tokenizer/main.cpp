@@ -20,9 +20,9 @@
 #include <cstdio>
 #include <exception>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <tuple>
 #include <utility>
@@ -32,6 +32,7 @@
 #include <strata/train/progress.hpp>
 
 #include "geolam/world/config_json.hpp"
+#include "geolam/common/output_path.hpp"
 #include "geolam/teacher/teacher_file.hpp"
 #include "geolam/tokenizer/token_file.hpp"
 #include "geolam/tokenizer/tokenizer.hpp"
@@ -46,6 +47,7 @@ struct Args {
   double alpha = 0, beta = 0, gamma = 0, epsilon = 0, min_scale = 0;
   int threads = 0;
   bool print_config = false;
+  bool force = false;
 };
 
 std::string num(double v) {
@@ -82,17 +84,16 @@ geolam::TokenizerConfig make_config(const Args& a, const CLI::App& app) {
 }
 
 // Inputs: files as given; a folder contributes its *.safetensors files, sorted.
+// A folder is a complete geolam_teacher folder: its files as teacher.json lists
+// them (a folder whose teacher run did not finish has none, and is refused).
 std::vector<fs::path> expand_inputs(const std::vector<std::string>& inputs) {
   std::vector<fs::path> files;
   for (const auto& in : inputs) {
     const fs::path p(in);
     if (fs::is_directory(p)) {
-      std::vector<fs::path> found;
-      for (const auto& e : fs::directory_iterator(p))
-        if (e.is_regular_file() && e.path().extension() == ".safetensors") found.push_back(e.path());
-      if (found.empty()) throw std::runtime_error("input folder '" + in + "' holds no .safetensors files");
-      std::sort(found.begin(), found.end());
-      files.insert(files.end(), found.begin(), found.end());
+      const std::vector<std::string> listed = geolam::teacher_folder_files(in);
+      if (listed.empty()) throw std::runtime_error("teacher folder '" + in + "' lists no teacher files");
+      files.insert(files.end(), listed.begin(), listed.end());
     } else if (fs::is_regular_file(p)) {
       files.push_back(p);
     } else {
@@ -142,7 +143,10 @@ int run(const Args& a, const geolam::TokenizerConfig& cfg) {
   if (to_file && files.size() != 1)
     throw std::runtime_error("--out '" + a.out + "' names one file but there are " + std::to_string(files.size()) +
                              " inputs; give a folder");
-  if (!to_file) fs::create_directories(a.out);
+  // A folder is built beside --out and renamed into place with tokens.json,
+  // so a failed run leaves no token folder (or the previous one).
+  std::optional<strata::io::StagedFolder> folder;
+  if (!to_file) folder.emplace(geolam::stage_output_folder(a.out, a.force, "--out"));
 
   Totals tot;
   nlohmann::json index = nlohmann::json::array();
@@ -153,7 +157,7 @@ int run(const Args& a, const geolam::TokenizerConfig& cfg) {
     const auto t0 = std::chrono::steady_clock::now();
     const geolam::GeometryTokens m = geolam::tokenize(teacher.outputs, cfg);
     seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const fs::path out = to_file ? fs::path(a.out) : fs::path(a.out) / token_file_name(in);
+    const fs::path out = to_file ? fs::path(a.out) : folder->path() / token_file_name(in);
     geolam::save_tokens(out.string(), m, in.string());
     accumulate(m, tot);
     double rel = 0;
@@ -166,12 +170,9 @@ int run(const Args& a, const geolam::TokenizerConfig& cfg) {
     bar.update(1, {{"clips", static_cast<double>(tot.clips)}});
   }
   bar.finish();
-  if (!to_file) {
-    const nlohmann::json doc{{"format", "geolam-tokens-index"}, {"version", 1},      {"config", cfg},
-                             {"channels", geolam::kTokenChannelNames}, {"files", index}};
-    std::ofstream idx(fs::path(a.out) / "tokens.json");
-    idx << doc.dump(2) << "\n";
-    if (!idx) throw std::runtime_error("cannot write '" + (fs::path(a.out) / "tokens.json").string() + "'");
+  if (folder) {
+    geolam::write_token_index(folder->path().string(), index, cfg);
+    folder->commit();
   }
 
   const double nc = static_cast<double>(std::max<int64_t>(tot.clips, 1));
@@ -197,10 +198,13 @@ int main(int argc, char** argv) {
   const geolam::TokenizerConfig d;
   CLI::App app{"geolam_tokenizer: teacher files (from geolam_teacher or a real 4D teacher) -> geometry-motion "
                "token files M* (tokens [B,R,7], valid [B,R]) for GeoLAM's geometry loss"};
-  app.add_option("inputs", a.inputs, "Teacher files, or folders of them (every *.safetensors inside, sorted)");
+  app.add_option("inputs", a.inputs,
+                 "Teacher files, or geolam_teacher folders (the files their teacher.json lists; a folder without one "
+                 "is refused)");
   app.add_option("--out", a.out,
                  "Output folder (one tokens_*.safetensors per input, plus tokens.json), or a .safetensors file "
-                 "when there is one input");
+                 "when there is one input; a folder must be new or empty, and appears when complete");
+  app.add_flag("--force", a.force, "Replace an existing output folder (all of it) once the new one is complete");
   app.add_option("--regions", a.regions, "Region grid ROWSxCOLS over the image (default 4x4)");
   app.add_option("--alpha", a.alpha, "delta3d = tanh(dp / (alpha * scene scale)) (default " + num(d.alpha) + ")");
   app.add_option("--beta", a.beta,

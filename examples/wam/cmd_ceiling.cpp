@@ -16,9 +16,10 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include <strata/io/json_file.hpp>
+
 #include "geolam/cli/commands.hpp"
 #include "geolam/common/output_path.hpp"
-#include "geolam/common/text_file.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
 #include "geolam/wam/perception_ceiling.hpp"
 #include "geolam/world/rollout.hpp"
@@ -87,7 +88,7 @@ void run_ceiling(const CeilingArgs& a) {
                               {"task", a.task},
                               {"fit_seconds", fit_s},
                               {"domains", domains}};
-    geolam::write_text_atomic(a.out, j.dump(2) + "\n");
+    strata::io::write_json_file(a.out, j);
     std::printf("\nwrote %s\n", a.out.c_str());
   }
 }

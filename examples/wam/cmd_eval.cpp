@@ -18,9 +18,10 @@
 #include <string>
 #include <vector>
 
+#include <strata/io/json_file.hpp>
+
 #include "geolam/cli/commands.hpp"
 #include "geolam/common/output_path.hpp"
-#include "geolam/common/text_file.hpp"
 #include "geolam/wam/compare_records.hpp"
 #include "geolam/wam/wam_policy.hpp"
 #include "geolam/world/rollout.hpp"
@@ -155,7 +156,7 @@ void run_eval(const EvalArgs& a) {
                                                          : nlohmann::json()},
                            // failed trials by the phase they failed in
                            {"failures", failures_to_json(geolam::domain_outcome(r.result))}});
-    geolam::write_text_atomic(a.out, j.dump(2) + "\n");
+    strata::io::write_json_file(a.out, j);
     std::cerr << kWamProgram << " eval: wrote '" << a.out << "'\n";
   }
 }

@@ -20,11 +20,11 @@
 #include <utility>
 #include <vector>
 
+#include <strata/io/json_file.hpp>
 #include <strata/train/plot.hpp>
 
 #include "geolam/cli/commands.hpp"
 #include "geolam/common/output_path.hpp"
-#include "geolam/common/text_file.hpp"
 
 namespace {
 
@@ -56,12 +56,6 @@ std::pair<int64_t, std::string> split_point(const std::string& spec, const char*
   return {n, spec.substr(eq + 1)};
 }
 
-nlohmann::json read_json(const std::string& path) {
-  const nlohmann::json j = nlohmann::json::parse(geolam::read_text(path), nullptr, false);
-  if (j.is_discarded() || !j.is_object()) throw std::runtime_error(path + ": not a JSON object");
-  return j;
-}
-
 Point point_from(int64_t layouts, const nlohmann::json& d, const std::string& where) {
   for (const char* key : {"successes", "trials", "ci95_lo", "ci95_hi"})
     if (!d.contains(key)) throw std::runtime_error(where + ": no \"" + key + "\"");
@@ -79,7 +73,7 @@ Point point_from(int64_t layouts, const nlohmann::json& d, const std::string& wh
 Point compare_point(const std::string& spec, const PlotLayoutsArgs& a) {
   const auto [n, path] = split_point(spec, "--compare");
   const std::string file = fs::is_directory(path) ? (fs::path(path) / "compare.json").string() : path;
-  const nlohmann::json j = read_json(file);
+  const nlohmann::json j = strata::io::read_json_file(file);
   for (const nlohmann::json& r : j.value("rows", nlohmann::json::array()))
     if (r.value("row", "") == a.row) {
       if (!r.contains(a.domain)) throw std::runtime_error(file + ": row '" + a.row + "' has no domain '" + a.domain + "'");
@@ -90,7 +84,7 @@ Point compare_point(const std::string& spec, const PlotLayoutsArgs& a) {
 
 Point ceiling_point(const std::string& spec, const PlotLayoutsArgs& a) {
   const auto [n, path] = split_point(spec, "--ceiling");
-  const nlohmann::json j = read_json(path);
+  const nlohmann::json j = strata::io::read_json_file(path);
   if (!j.contains("domains") || !j["domains"].contains(a.domain))
     throw std::runtime_error(path + ": no results for domain '" + a.domain + "' (written by geolam_wam ceiling --out?)");
   if (j.value("layouts", int64_t{0}) != n)

@@ -7,6 +7,8 @@
 #include "io/crc32c.hpp"
 #include "io/file.hpp"
 #include "io/file_dtype.hpp"
+#include "io/json_file.hpp"
 #include "io/npy.hpp"
 #include "io/safetensors.hpp"
+#include "io/staged_folder.hpp"
 #include "io/temp_file.hpp"

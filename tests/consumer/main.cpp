@@ -35,9 +35,11 @@
 #include <strata/io/crc32c.hpp>
 #include <strata/io/file.hpp>
 #include <strata/io/file_dtype.hpp>
+#include <strata/io/json_file.hpp>
 #include <strata/io/npy.hpp>
 #include <strata/io/safetensors.hpp>
 #include <strata/io/safetensors_header.hpp>
+#include <strata/io/staged_folder.hpp>
 #include <strata/io/temp_file.hpp>
 #include <strata/nn.hpp>
 #include <strata/nn/attention.hpp>
@@ -316,6 +318,16 @@ int io_area() {
   std::string npy = io::npy_to_bytes(m);
   Tensor<double> back = io::npy_from_bytes<double>(std::as_bytes(std::span<const char>(npy.data(), npy.size())));
   c.expect(back.shape() == m.shape() && back.to_vector() == m.to_vector(), ".npy round trip");
+  const std::string doc = io::json_text_with_digest(nlohmann::ordered_json{{"files", 2}});
+  c.expect(io::verify_json_digest(doc, true, "doc"), "JSON files carry their digest");
+  const fs::path out = fs::temp_directory_path() / ("strata-consumer-staged-" + std::to_string(::getpid()));
+  {
+    io::StagedFolder folder(out.string());
+    io::write_json_file((folder.path() / "index.json").string(), nlohmann::json{{"files", 2}});
+    folder.commit();
+  }
+  c.expect(io::read_json_file((out / "index.json").string())["files"] == 2, "a staged folder, committed");
+  fs::remove_all(out);
   return c.failed();
 }
 

@@ -89,6 +89,46 @@ inline std::string read_bytes(const std::filesystem::path& p) {
   return std::string(std::istreambuf_iterator<char>(f), {});
 }
 
+// Flips `trials` single bits of the file at `path`, one at a time (the file
+// restored after each), half of them in a safetensors file's length prefix
+// and header and half in its data (anywhere, for other files), and expects
+// `load(path)` to throw every time with a message naming the file. Returns
+// the number of flips refused.
+template <class Load>
+int expect_bit_flips_refused(const std::string& path, int trials, Load load, uint64_t seed = 1) {
+  const std::string good = read_bytes(path);
+  EXPECT_FALSE(good.empty()) << path;
+  if (good.empty()) return 0;
+  std::size_t header_end = good.size();
+  if (good.size() > 8) {  // safetensors: u64 little-endian header length, then the header
+    uint64_t n = 0;
+    for (int i = 7; i >= 0; --i) n = (n << 8) | static_cast<unsigned char>(good[static_cast<std::size_t>(i)]);
+    if (n > 0 && n < good.size() - 8) header_end = static_cast<std::size_t>(8 + n);
+  }
+  strata::Generator gen(seed);
+  const uint64_t base = gen.reserve(static_cast<uint64_t>(2 * trials));
+  int refused = 0;
+  for (int i = 0; i < trials; ++i) {
+    const bool in_header = header_end == good.size() || i % 2 == 0;
+    const std::size_t lo = in_header ? 0 : header_end, span = (in_header ? header_end : good.size()) - lo;
+    const auto at = lo + std::min(span - 1, static_cast<std::size_t>(gen.uniform_at(base, 2 * i) * span));
+    const int bit = std::min(7, static_cast<int>(gen.uniform_at(base, 2 * i + 1) * 8));
+    std::string bad = good;
+    bad[at] = static_cast<char>(bad[at] ^ (1 << bit));
+    strata::io::write_file(path, bad);
+    const std::string message = error_of([&] { load(path); });
+    if (message.empty()) {
+      ADD_FAILURE() << path << ": byte " << at << " bit " << bit << (in_header ? " (header)" : " (data)")
+                    << " flipped, and the file loaded";
+    } else {
+      ++refused;
+      EXPECT_NE(message.find(path), std::string::npos) << "the message does not name the file: " << message;
+    }
+  }
+  strata::io::write_file(path, good);
+  return refused;
+}
+
 // The float tensors of one section of a training checkpoint ("model.",
 // "ema.shadow.", "optim."), by name without the prefix.
 inline std::map<std::string, std::vector<float>> checkpoint_section(const std::string& checkpoint,

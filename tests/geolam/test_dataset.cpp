@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <string>
 #include <unistd.h>
 #include <vector>
@@ -17,6 +19,7 @@
 #include "geolam/data/dataset.hpp"
 #include "geolam/data/episode.hpp"
 #include "geolam/data/manifest.hpp"
+#include "geolam/teacher/teacher_file.hpp"
 #include "geolam/world/human.hpp"
 #include "geolam/world/robot.hpp"
 #include "geolam_test_helpers.hpp"
@@ -393,6 +396,125 @@ TEST(OutputPath, RefusesAMissingFolderAndAFolderBeforeAnyWork) {
   EXPECT_NE(error_of((dir.path() / "missing" / "w.safetensors").string()).find("does not exist"), std::string::npos);
   EXPECT_NE(error_of(dir.path().string()).find("is a folder"), std::string::npos);
   EXPECT_NE(error_of("").find("empty"), std::string::npos);
+}
+
+// ------------------------------------------------------------------ folder integrity
+
+
+// A one-episode dataset written the way the tools write one: staged, then published.
+std::string write_small_dataset(const TempDir& dir, const std::string& name) {
+  strata::io::StagedFolder folder = geolam::stage_dataset_folder(dir.file(name), false, "--out");
+  geolam::HumanClipConfig c;
+  c.frames = 4;
+  const Episode e = geolam::to_episode(geolam::make_human_clip(c, 3), 16, 16);
+  geolam::save_episode((folder.path() / geolam::episode_file_name(0)).string(), e);
+  geolam::Manifest m;
+  m.width = m.height = 16;
+  m.episodes.push_back(geolam::manifest_entry(e, geolam::episode_file_name(0)));
+  geolam::write_manifest(folder.path().string(), m);
+  EXPECT_FALSE(std::filesystem::exists(dir.file(name))) << "nothing published before commit";
+  folder.commit();
+  return dir.file(name);
+}
+
+template <class E, class F>
+std::string folder_error(F f) {
+  try {
+    f();
+  } catch (const E& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "expected an error";
+  return "";
+}
+
+TEST(DatasetFolder, TheManifestCarriesItsDigestAndAFolderWithoutOneIsNamed) {
+  TempDir dir("dataset");
+  const std::string data = write_small_dataset(dir, "world");
+  EXPECT_EQ(geolam::Dataset(data).size(), 1);
+  const std::string manifest = (std::filesystem::path(data) / geolam::kManifestFile).string();
+  std::string text = strata::io::read_file(manifest);
+  ASSERT_NE(text.find("\"strata.crc32c\""), std::string::npos);
+  const std::size_t at = text.find("\"frames\": 4");
+  ASSERT_NE(at, std::string::npos);
+  text[at + 10] = '5';  // a manifest that still parses, and lies about the episode
+  strata::io::write_file(manifest, text);
+  const std::string flipped = folder_error<EpisodeError>([&] { geolam::Dataset d(data); });
+  EXPECT_NE(flipped.find(manifest), std::string::npos) << flipped;
+  EXPECT_NE(flipped.find("checksum"), std::string::npos) << flipped;
+  std::filesystem::remove(manifest);
+  const std::string missing = folder_error<EpisodeError>([&] { geolam::Dataset d(data); });
+  EXPECT_NE(missing.find("has no manifest.json"), std::string::npos) << missing;
+}
+
+TEST(DatasetFolder, ForceReplacesADatasetAndNothingElse) {
+  TempDir dir("dataset");
+  const std::string data = write_small_dataset(dir, "world");
+  EXPECT_NE(folder_error<EpisodeError>([&] { geolam::stage_dataset_folder(data, false, "--out"); }).find("is not empty"),
+            std::string::npos);
+  std::filesystem::create_directories(dir.file("notes"));
+  strata::io::write_file(dir.file("notes/todo.txt"), "mine");
+  EXPECT_NE(folder_error<EpisodeError>([&] { geolam::stage_dataset_folder(dir.file("notes"), true, "--out"); })
+                .find("holds no dataset"),
+            std::string::npos);
+  {
+    strata::io::StagedFolder again = geolam::stage_dataset_folder(data, true, "--out");
+    strata::io::write_file((again.path() / "marker").string(), "new");
+    again.commit();
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir.file("world/marker")));
+  EXPECT_FALSE(std::filesystem::exists(dir.file("world/manifest.json"))) << "replaced whole, not merged";
+  EXPECT_TRUE(std::filesystem::exists(dir.file("notes/todo.txt")));
+}
+
+// 100 single-bit flips of each kind of file a dataset folder holds, each
+// refused by its reader with a message naming the file.
+TEST(DatasetFolder, EveryBitFlipOfAnEpisodeManifestOrIndexIsRefused) {
+  TempDir dir("dataset");
+  const std::string data = write_small_dataset(dir, "world");
+  const std::string episode = (std::filesystem::path(data) / geolam::episode_file_name(0)).string();
+  EXPECT_EQ(geolam::test::expect_bit_flips_refused(episode, 100, [](const std::string& p) { geolam::load_episode(p); }),
+            100);
+  const std::string manifest = (std::filesystem::path(data) / geolam::kManifestFile).string();
+  EXPECT_EQ(geolam::test::expect_bit_flips_refused(manifest, 100, [&](const std::string&) { geolam::Dataset d(data); }),
+            100);
+  geolam::write_folder_index(data, geolam::kTeacherIndexFile, geolam::kTeacherIndexFormat,
+                             {{{"file", geolam::episode_file_name(0)}, {"clips", 4}}}, {{"dataset", data}});
+  const std::string index = (std::filesystem::path(data) / geolam::kTeacherIndexFile).string();
+  EXPECT_EQ(geolam::test::expect_bit_flips_refused(index, 100,
+                                                   [&](const std::string&) { geolam::teacher_folder_files(data); }),
+            100);
+}
+
+TEST(FolderIndex, ReadersTakeTheListedFilesAndRefuseIncompleteFolders) {
+  TempDir dir("dataset");
+  const std::string folder = dir.file("teacher");
+  std::filesystem::create_directories(folder);
+  strata::io::write_file(dir.file("teacher/teacher_00001.safetensors"), "b");
+  strata::io::write_file(dir.file("teacher/teacher_00000.safetensors"), "a");
+  strata::io::write_file(dir.file("teacher/stray.safetensors"), "not listed");
+  const std::string none = folder_error<std::runtime_error>([&] { geolam::teacher_folder_files(folder); });
+  EXPECT_NE(none.find("has no teacher.json"), std::string::npos) << none;
+  const nlohmann::json files = {{{"file", "teacher_00001.safetensors"}}, {{"file", "teacher_00000.safetensors"}}};
+  geolam::write_folder_index(folder, geolam::kTeacherIndexFile, geolam::kTeacherIndexFormat, files, {{"seed", 2}});
+  EXPECT_EQ(geolam::teacher_folder_files(folder),
+            (std::vector<std::string>{dir.file("teacher/teacher_00001.safetensors"),
+                                      dir.file("teacher/teacher_00000.safetensors")}))
+      << "the index's files in its order; the stray file is not one of them";
+  EXPECT_NE(folder_error<std::runtime_error>([&] {
+              geolam::read_folder_index(folder, "tokens.json", "geolam-tokens-index", "geolam_tokenizer");
+            }).find("has no tokens.json"),
+            std::string::npos);
+  std::filesystem::remove(dir.file("teacher/teacher_00000.safetensors"));
+  EXPECT_NE(folder_error<std::runtime_error>([&] { geolam::teacher_folder_files(folder); }).find("missing"),
+            std::string::npos);
+  geolam::write_folder_index(folder, geolam::kTeacherIndexFile, geolam::kTeacherIndexFormat,
+                             {{{"file", "../world/manifest.json"}}});
+  EXPECT_NE(folder_error<std::runtime_error>([&] { geolam::teacher_folder_files(folder); }).find("plain file name"),
+            std::string::npos);
+  geolam::write_folder_index(folder, geolam::kTeacherIndexFile, "geolam-tokens-index", files);
+  EXPECT_NE(folder_error<std::runtime_error>([&] { geolam::teacher_folder_files(folder); }).find("format"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -80,6 +80,7 @@ class LamTrainTest : public ::testing::Test {
     m.width = m.height = kSize;
     TeacherConfig tc;
     tc.grid_h = tc.grid_w = 16;
+    nlohmann::json token_files = nlohmann::json::array();
     for (int i = 0; i < kEpisodes; ++i) {
       HumanClipConfig hc;
       hc.frames = kClipFrames;
@@ -91,9 +92,11 @@ class LamTrainTest : public ::testing::Test {
       m.episodes.push_back(manifest_entry(e, file));
       const std::vector<Clip> clips = sample_clips(kClipFrames, paper_strides(), kClipsPerEpisode, 7, i);
       const TeacherOutputs t = synthetic_teacher(clip.states, clips, tc, seed);
-      save_tokens((root / "tokens" / ("tokens_" + std::to_string(i) + ".safetensors")).string(),
-                  tokenize(t, TokenizerConfig{}));
+      const std::string token_file = "tokens_" + std::to_string(i) + ".safetensors";
+      save_tokens((root / "tokens" / token_file).string(), tokenize(t, TokenizerConfig{}));
+      token_files.push_back({{"file", token_file}});
     }
+    write_token_index((root / "tokens").string(), token_files, TokenizerConfig{});
     write_manifest((root / "data").string(), m);
 
     // A GFM pretrained for a few dozen steps on these frames, so its decoder

@@ -13,6 +13,7 @@
 #include "geolam/teacher/synthetic_teacher.hpp"
 #include "geolam/teacher/teacher_file.hpp"
 #include "geolam/world/human.hpp"
+#include "geolam_test_helpers.hpp"
 
 namespace {
 
@@ -516,6 +517,14 @@ TEST(TeacherFile, RoundTripIsBitwise) {
   // Saving what was loaded gives the same bytes.
   EXPECT_EQ(geolam::serialize_teacher(f.outputs, f.info), geolam::serialize_teacher(o, info));
   std::remove(path.c_str());
+}
+
+// 100 single-bit flips, half in the header and half in the data: each refused, naming the file.
+TEST(TeacherFile, EveryBitFlipIsRefused) {
+  const std::string path = testing::TempDir() + "teacher_flip.safetensors";
+  geolam::save_teacher(path, small_outputs(), {"synthetic", "data/demo", "{}"});
+  EXPECT_EQ(geolam::test::expect_bit_flips_refused(path, 100, [](const std::string& p) { geolam::load_teacher(p); }),
+            100);
 }
 
 TEST(TeacherFile, ConcatenatesClipsAndRejectsOtherGrids) {

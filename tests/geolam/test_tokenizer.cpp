@@ -475,6 +475,16 @@ TEST(Tokenizer, MinReliabilityRule) {
   EXPECT_NEAR(geolam::tokenize(make_clip(4, 4, truth), TokenizerConfig{}).mean_reliability(0), 0.4, 1e-7);
 }
 
+// 100 single-bit flips, half in the header and half in the data: each refused, naming the file.
+TEST(TokenFile, EveryBitFlipIsRefused) {
+  const std::string path = testing::TempDir() + "tokens_flip.safetensors";
+  const TeacherOutputs batch = geolam::concat(std::vector<TeacherOutputs>{make_clip(32, 32, object_scene)});
+  const GeometryTokens m = geolam::tokenize(batch, TokenizerConfig{});
+  geolam::save_tokens(path, m, "teacher_00000.safetensors");
+  EXPECT_EQ(geolam::test::expect_bit_flips_refused(path, 100, [](const std::string& p) { geolam::load_tokens(p); }),
+            100);
+}
+
 TEST(TokenFile, RoundTripAndRejections) {
   TeacherOutputs batch = geolam::concat(std::vector<TeacherOutputs>{make_clip(32, 32, object_scene), make_clip(32, 32, wall)});
   GeometryTokens m = geolam::tokenize(batch, TokenizerConfig{});

@@ -85,7 +85,7 @@ std::string expect_video_error(F f) {
 }
 
 // The dataset folder checks are shared with the synthetic-world generator
-// (geolam::prepare_dataset_folder) and throw its EpisodeError.
+// (geolam::stage_dataset_folder) and throw its EpisodeError.
 template <class F>
 std::string expect_episode_error(F f) {
   try {
@@ -288,6 +288,53 @@ TEST(VideoReaderErrors, TextRenamedMp4IsNotAVideo) {
   EXPECT_NE(msg.find(path), std::string::npos) << msg;
   video_test::write_bytes(path, "");
   EXPECT_NE(expect_video_error([&] { VideoReader r(path); }).find(path), std::string::npos);
+}
+
+// FFmpeg's tty demuxer renders a text file as video frames; a text file is not a video.
+TEST(VideoReaderErrors, ATextFileIsRefusedWhateverFFmpegMakesOfIt) {
+  video_test::QuietFFmpeg quiet;
+  TempDir dir;
+  const std::string path = dir.file("notes.txt");
+  std::string notes;  // a few kilobytes: FFmpeg opens shorter text as nothing at all
+  for (int i = 0; i < 100; ++i) notes += "Line " + std::to_string(i) + " of my notes, which are not a video.\n";
+  video_test::write_bytes(path, notes);
+  const std::string msg = expect_video_error([&] { VideoReader r(path); });
+  EXPECT_NE(msg.find("is not in a video container this reader accepts"), std::string::npos) << msg;
+  EXPECT_NE(msg.find(path), std::string::npos) << msg;
+}
+
+// The real sample videos agree with their containers; a cut AVI, whose header
+// still claims every frame, does not, and says by how much.
+TEST(VideoReaderErrors, DecodedFramesAreComparedWithTheContainersClaims) {
+  video_test::QuietFFmpeg quiet;
+  for (const char* name : {"cockatoo.mp4", "realshort.mp4"}) {
+    const auto found = video_test::imageio_video(name);
+    if (!found) continue;  // python3-imageio not installed: the AVI half still runs
+    VideoReader r(*found, at_size(32, 32));
+    EXPECT_EQ(r.container_mismatch(), "") << "nothing to compare before the end";
+    while (r.skip()) {
+    }
+    EXPECT_TRUE(r.at_end());
+    EXPECT_EQ(r.container_mismatch(), "") << name;
+    EXPECT_NEAR(r.measured_fps(), r.fps(), 0.01 * r.fps()) << name;
+  }
+  TempDir dir;
+  const auto frames = make_frames(40, 16, 16, [](int64_t t, int64_t y, int64_t x, int c) {
+    return static_cast<uint32_t>(((t * 16 + y) * 16 + x) * 3 + c) * 2654435761u >> 24;
+  });
+  const std::string full = dir.file("full.avi"), cut = dir.file("cut.avi");
+  video_test::write_video(full, frames);
+  {
+    VideoReader r(full);
+    r.read_all();
+    EXPECT_EQ(r.container_mismatch(), "") << "a whole file agrees";
+  }
+  const std::string bytes = video_test::read_bytes(full);
+  video_test::write_bytes(cut, bytes.substr(0, bytes.size() / 2));
+  VideoReader r(cut);
+  r.read_all();
+  const std::string m = r.container_mismatch();
+  EXPECT_NE(m.find("the container claims 40 frames"), std::string::npos) << m;
 }
 
 TEST(VideoReaderErrors, AudioOnlyFileHasNoVideoStream) {
@@ -511,19 +558,27 @@ TEST(VideoImport, ErrorsAndStrictMode) {
   EXPECT_NE(expect_episode_error([&] { geolam::import_videos(src.path().string(), out.path().string(), opt); })
                 .find("is not empty"),
             std::string::npos);
-  opt.force = true;
-  opt.strict = true;
-  EXPECT_NE(expect_video_error([&] { geolam::import_videos(src.path().string(), out.path().string(), opt); })
-                .find("broken.mov"),
+  opt.force = true;  // force replaces a dataset, never a folder of other things
+  EXPECT_NE(expect_episode_error([&] { geolam::import_videos(src.path().string(), out.path().string(), opt); })
+                .find("holds no dataset"),
             std::string::npos);
+  EXPECT_TRUE(std::filesystem::exists(out.file("keep.txt")));
+  const std::string data = out.file("data");
+  opt.strict = true;
+  EXPECT_NE(expect_video_error([&] { geolam::import_videos(src.path().string(), data, opt); }).find("broken.mov"),
+            std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(data)) << "a failed import leaves no folder";
   opt.strict = false;
-  const auto r = geolam::import_videos(src.path().string(), out.path().string(), opt);
+  const auto r = geolam::import_videos(src.path().string(), data, opt);
   EXPECT_TRUE(r.manifest.episodes.empty());
   EXPECT_EQ(r.unreadable.size(), 1u);
-  EXPECT_TRUE(std::filesystem::exists(out.file("keep.txt")));  // force removes only a dataset's own files
-  EXPECT_TRUE(geolam::read_manifest(out.path().string()).episodes.empty());
+  EXPECT_TRUE(geolam::read_manifest(data).episodes.empty());
+  geolam::import_videos(src.path().string(), data, opt);  // force: the previous dataset is replaced
+  std::set<std::string> names;
+  for (const auto& e : std::filesystem::directory_iterator(out.path())) names.insert(e.path().filename().string());
+  EXPECT_EQ(names, (std::set<std::string>{"data", "keep.txt"})) << "nothing staged or set aside is left";
   opt.episode_frames = 5;  // shorter than min_frames
-  EXPECT_THROW(geolam::import_videos(src.path().string(), out.path().string(), opt), strata::ValueError);
+  EXPECT_THROW(geolam::import_videos(src.path().string(), data, opt), strata::ValueError);
 }
 
 }  // namespace

@@ -342,6 +342,15 @@ TEST_F(FeatureCacheTest, StrictLoadNamesWhatIsWrong) {
   EXPECT_EQ(FeatureCache::load(good.string()).hash(), cache->hash());
 }
 
+// 100 single-bit flips, half in the header and half in the data: each refused, naming the file.
+TEST_F(FeatureCacheTest, EveryBitFlipIsRefused) {
+  const fs::path path = root / "flip.safetensors";
+  cache->save(path.string());
+  EXPECT_EQ(geolam::test::expect_bit_flips_refused(path.string(), 100,
+                                                   [](const std::string& p) { FeatureCache::load(p); }),
+            100);
+}
+
 TEST_F(FeatureCacheTest, FromPartsChecksShapes) {
   std::vector<CachedEpisode> eps = cache->episodes();
   eps[1].video = Tensor<float>({6, 16, 7});

@@ -451,8 +451,9 @@ TEST(HumanClip, AnAppearanceChangeKeepsTheMotionAndChangesOnlyItsConfounder) {
     EXPECT_EQ(light, change == AppearanceChange::LightDrift);
     EXPECT_EQ(camera, change == AppearanceChange::CameraShake);
     // The changed table covers the table from the first frame on.
-    if (change == AppearanceChange::TableCovering)
+    if (change == AppearanceChange::TableCovering) {
       EXPECT_FALSE(same_material(own.states[0].bodies[0].material, other.states[0].bodies[0].material));
+    }
   }
   // The change's seed draws it; the same seed, the same change.
   const HumanClip a = make_human_clip(cfg, seed, AppearanceChange::CameraShake, 3);

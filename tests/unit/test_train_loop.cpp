@@ -252,6 +252,22 @@ TEST(TrainLoop, RefusesAUsedFolderAnotherIdentityAndANonFiniteLoss) {
   fs::remove_all(d);
 }
 
+// A folder that cannot hold the next checkpoint fails before the first step, with both sizes in the message.
+TEST(TrainLoop, TooLittleDiskSpaceForACheckpointFailsBeforeTraining) {
+  EXPECT_NO_THROW(train::check_checkpoint_space("run/checkpoints", 10u << 20, 12u << 20));
+  try {
+    train::check_checkpoint_space("run/checkpoints", 300u << 20, 40u << 20);
+    ADD_FAILURE() << "too little space was accepted";
+  } catch (const IoError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("'run/checkpoints' has 40 MiB free"), std::string::npos) << m;
+    EXPECT_NE(m.find("about 301 MiB"), std::string::npos) << m;
+  }
+  const auto free = train::free_space_bytes(std::filesystem::temp_directory_path().string());
+  ASSERT_TRUE(free.has_value());
+  EXPECT_GT(*free, 0u);
+}
+
 TEST(TrainLoop, OnlyRankZeroWritesAndPrints) {
   const fs::path d = fresh_dir("rank");
   const Outcome other = run({.dir = d, .checkpoint_every = 4, .rank = {.rank = 1, .size = 2}});

@@ -1,12 +1,16 @@
 #pragma once
-// Checks of an output file before any work starts, so a run that would fail
-// to save its result fails in its first second, not after its training: the
-// folder exists and can be written, and the path is not a folder itself.
+// Checks of an output before any work starts, so a run that would fail to
+// save its result fails in its first second, not after its training: for a
+// file, the folder exists and can be written, and the path is not a folder
+// itself; for a folder, it is new or empty (or replaced, when forced).
 #include <unistd.h>
 
 #include <filesystem>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+
+#include <strata/io/staged_folder.hpp>
 
 namespace geolam {
 
@@ -21,6 +25,21 @@ inline void check_output_file(const std::string& path, const std::string& flag) 
     throw std::runtime_error(flag + ": '" + path + "' is a folder; give the path of the file to write");
   if (::access(parent.c_str(), W_OK) != 0)
     throw std::runtime_error(flag + ": folder '" + parent.string() + "' cannot be written");
+}
+
+// An output folder built beside `path` and renamed into place by commit()
+// (strata/io/staged_folder.hpp); `force` replaces an existing one, all of it.
+inline strata::io::StagedFolder stage_output_folder(const std::string& path, bool force, const std::string& flag) {
+  std::error_code ec;
+  if (!force && std::filesystem::is_directory(path, ec) && !std::filesystem::is_empty(path, ec))
+    throw std::runtime_error(flag + ": '" + path + "' is not empty; pass --force to replace it (all of it) once the "
+                             "new one is complete");
+  try {
+    return strata::io::StagedFolder(path, force ? strata::io::StagedFolder::Existing::replace
+                                                : strata::io::StagedFolder::Existing::refuse);
+  } catch (const strata::IoError& err) {
+    throw std::runtime_error(flag + ": " + err.what());
+  }
 }
 
 }  // namespace geolam

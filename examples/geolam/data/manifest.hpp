@@ -23,6 +23,8 @@
 #include <vector>
 
 #include <strata/io/file.hpp>
+#include <strata/io/json_file.hpp>
+#include <strata/io/staged_folder.hpp>
 
 #include "episode.hpp"
 
@@ -63,7 +65,8 @@ nlohmann::ordered_json manifest_to_json(const Manifest& m);
 // Throws EpisodeError ("<where>: ...") for anything that is not a version-1 manifest.
 Manifest manifest_from_json(const nlohmann::json& j, const std::string& where = "manifest");
 
-// dir/manifest.json, written through a temporary file and a rename.
+// dir/manifest.json with its digest, written crash-safely (strata/io/json_file.hpp);
+// the reader checks the digest and names a folder without a manifest.
 void write_manifest(const std::string& dir, const Manifest& m);
 Manifest read_manifest(const std::string& dir);
 
@@ -209,48 +212,59 @@ inline Manifest manifest_from_json(const nlohmann::json& j, const std::string& w
 }
 
 inline void write_manifest(const std::string& dir, const Manifest& m) {
-  const std::string text = manifest_to_json(m).dump(1) + "\n";
-  manifest_from_json(nlohmann::json::parse(text), "write_manifest");  // never write what read_manifest rejects
-  const std::filesystem::path path = std::filesystem::path(dir) / kManifestFile;
-  const std::string tmp = path.string() + ".tmp";
-  strata::io::write_file(tmp, text);
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) throw EpisodeError("write_manifest: cannot rename '" + tmp + "' to '" + path.string() + "': " + ec.message());
+  const nlohmann::ordered_json j = manifest_to_json(m);
+  manifest_from_json(nlohmann::json::parse(j.dump()), "write_manifest");  // never write what read_manifest rejects
+  try {
+    strata::io::write_json_file((std::filesystem::path(dir) / kManifestFile).string(), j);
+  } catch (const strata::Error& err) {
+    throw EpisodeError(std::string("write_manifest: ") + err.what());
+  }
 }
 
 inline Manifest read_manifest(const std::string& dir) {
   const std::string path = (std::filesystem::path(dir) / kManifestFile).string();
-  const std::string where = "read_manifest: '" + path + "'";
-  std::string text;
+  if (std::filesystem::is_directory(dir) && !std::filesystem::exists(path))
+    throw EpisodeError("read_manifest: '" + dir + "' has no " + kManifestFile +
+                       ": not a dataset folder, or one whose writer did not finish (the manifest is written last)");
+  nlohmann::json j;
   try {
-    text = strata::io::read_file(path);
+    j = strata::io::read_json_file(path);  // checks the manifest's own digest
   } catch (const strata::Error& err) {
     throw EpisodeError(std::string("read_manifest: ") + err.what());
   }
-  nlohmann::json j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded()) throw EpisodeError(where + ": not valid JSON");
-  return manifest_from_json(j, where);
+  return manifest_from_json(j, "read_manifest: '" + path + "'");
 }
 
-// A dataset folder we may write into: new, empty, or (force) cleared of a
-// previous dataset's manifest and episode files; nothing else in it is
-// touched. `what` names the caller's option in the messages (e.g. "--out").
-inline void prepare_dataset_folder(const std::string& out, bool force, const std::string& what = "output folder") {
+// A dataset folder to write: staged beside `out` and published whole by
+// commit(), after the manifest (strata/io/staged_folder.hpp), so a failed or
+// killed run leaves no dataset, or the previous one. `force` replaces an
+// existing dataset folder wholesale (everything in it, e.g. a teacher folder
+// made from it, which the new episodes would make stale); a non-empty folder
+// that holds no dataset is refused either way. `what` names the caller's
+// option in the messages (e.g. "--out").
+inline strata::io::StagedFolder stage_dataset_folder(const std::string& out, bool force,
+                                                     const std::string& what = "output folder") {
   namespace fs = std::filesystem;
-  if (fs::exists(out) && !fs::is_directory(out)) throw EpisodeError(what + " '" + out + "' is not a folder");
-  if (fs::exists(out) && !fs::is_empty(out)) {
+  std::error_code ec;
+  if (fs::exists(out, ec) && !fs::is_directory(out, ec)) throw EpisodeError(what + " '" + out + "' is not a folder");
+  if (fs::is_directory(out, ec) && !fs::is_empty(out, ec)) {
     if (!force)
       throw EpisodeError(what + " '" + out + "' is not empty; pass --force (or set force) to replace the dataset in it");
+    bool dataset = false;
     for (const auto& entry : fs::directory_iterator(out)) {
       const std::string name = entry.path().filename().string();
-      const bool ours = name == kManifestFile || name == std::string(kManifestFile) + ".tmp" ||
-                        (name.rfind("episode_", 0) == 0 &&
-                         (name.ends_with(".safetensors") || name.ends_with(".safetensors.tmp")));
-      if (ours && entry.is_regular_file()) fs::remove(entry.path());
+      dataset = dataset || name == kManifestFile || name.rfind("episode_", 0) == 0;
     }
+    if (!dataset)
+      throw EpisodeError(what + " '" + out + "' holds no dataset (no " + kManifestFile +
+                         ", no episode files); it is not replaced, even with force");
   }
-  fs::create_directories(out);
+  try {
+    return strata::io::StagedFolder(out, force ? strata::io::StagedFolder::Existing::replace
+                                               : strata::io::StagedFolder::Existing::refuse);
+  } catch (const strata::Error& err) {
+    throw EpisodeError(what + ": " + err.what());
+  }
 }
 
 }  // namespace geolam

@@ -26,6 +26,12 @@
 // stream declares; an unspecified matrix is taken as BT.709 for HD (height >=
 // 720) and BT.601 below, as players do.
 //
+// Containers: only MP4/MOV (and their 3GP/M4A kin), Matroska/WebM and AVI
+// (kAcceptedDemuxers). FFmpeg finds a demuxer for almost any file, text
+// included (its tty demuxer renders text as frames); those are refused. The
+// container's claims (frame count, duration, rate) are claims: after the
+// last frame, container_mismatch() compares them with what was decoded.
+//
 // Errors are VideoError (an IoError) with a sentence naming the file: missing,
 // not a video container, no video stream, no decoder, corrupt. A corrupt packet
 // in the middle of a file is skipped and counted (errors()), unless strict; a
@@ -168,6 +174,13 @@ inline void rotate_rgb(const uint8_t* src, int h, int w, int degrees, uint8_t* d
 
 }  // namespace detail
 
+// FFmpeg's names of the demuxers VideoReader accepts.
+inline constexpr const char* kAcceptedDemuxers[] = {"mov,mp4,m4a,3gp,3g2,mj2", "matroska,webm", "avi"};
+
+// How far decoded frames may stray from the container's claims before
+// container_mismatch() reports it: 5 %, and at least 2 frames.
+inline constexpr double kContainerTolerance = 0.05;
+
 // max(1, round(source / target)): keep every n-th frame to come near target_fps.
 // target_fps <= 0 or an unknown source rate (0) keep every frame.
 inline int64_t frame_step_for_fps(double source_fps, double target_fps) {
@@ -201,6 +214,12 @@ class VideoReader {
     r = av_find_best_stream(format_.get(), AVMEDIA_TYPE_VIDEO, -1, -1, nullptr, 0);
     if (r < 0) fail("video: '", path, "' has no video stream (", stream_summary(), ")");
     stream_index_ = r;
+    const char* demuxer = format_->iformat != nullptr ? format_->iformat->name : "unknown";
+    bool accepted = false;
+    for (const char* name : kAcceptedDemuxers) accepted = accepted || std::strcmp(demuxer, name) == 0;
+    if (!accepted)
+      fail("video: '", path, "' is not in a video container this reader accepts (FFmpeg reads it as '", demuxer,
+           "'; accepted: MP4/MOV, Matroska/WebM, AVI)");
     for (unsigned i = 0; i < format_->nb_streams; ++i)  // the demuxer may then skip the others' data
       if (static_cast<int>(i) != stream_index_) format_->streams[i]->discard = AVDISCARD_ALL;
     AVStream* stream = format_->streams[stream_index_];
@@ -309,6 +328,36 @@ class VideoReader {
   }
 
   int64_t frames_decoded() const { return decoded_; }
+  // Whether decoding reached the end of the stream.
+  bool at_end() const { return finished_; }
+  // The frame rate the decoded frames' timestamps give ((n - 1) / span), 0
+  // before two frames with timestamps.
+  double measured_fps() const {
+    const double span = timestamp_ - first_timestamp_;
+    return decoded_ >= 2 && first_timestamp_ >= 0 && span > 0 ? static_cast<double>(decoded_ - 1) / span : 0.0;
+  }
+  // After the last frame (at_end()): "" when the decoded frames agree with
+  // the container's frame count, duration and rate within
+  // kContainerTolerance, else a sentence saying what differs.
+  std::string container_mismatch() const {
+    if (!finished_ || decoded_ == 0) return "";
+    auto off = [](double got, double claimed, double floor) {
+      return claimed > 0 && std::abs(got - claimed) > std::max(floor, kContainerTolerance * claimed);
+    };
+    std::string out;
+    auto add = [&](const std::string& s) { out += (out.empty() ? "" : "; ") + s; };
+    const double n = static_cast<double>(decoded_), rate = measured_fps();
+    if (off(n, static_cast<double>(frame_count_), 2.0))
+      add(strata::str("the container claims ", frame_count_, " frames, ", decoded_, " were decoded"));
+    if (rate > 0) {
+      const double seconds = n / rate;  // n frames of 1 / rate each
+      if (off(seconds, duration_, 2.0 / rate))
+        add(strata::str("the container claims ", duration_, " s, the frames' timestamps span ", seconds, " s"));
+      if (off(rate, fps_, 0.0))
+        add(strata::str("the container claims ", fps_, " fps, the frames' timestamps give ", rate, " fps"));
+    }
+    return out;
+  }
   // Presentation time of the last decoded frame, seconds (-1 before the first or when unknown).
   double timestamp() const { return timestamp_; }
   // Corrupt packets skipped so far, and FFmpeg's word for the last one.
@@ -361,6 +410,7 @@ class VideoReader {
         errors_in_a_row_ = 0;
         const int64_t pts = frame_->best_effort_timestamp;
         timestamp_ = pts == AV_NOPTS_VALUE ? -1.0 : static_cast<double>(pts) * time_base_;
+        if (decoded_ == 1) first_timestamp_ = timestamp_;
         return true;
       }
       if (r == AVERROR_EOF) {
@@ -480,7 +530,7 @@ class VideoReader {
   VideoReaderOptions options_{};
   int stream_index_ = -1;
   int width_ = 0, height_ = 0, out_width_ = 0, out_height_ = 0, rotation_ = 0;
-  double fps_ = 0, duration_ = 0, time_base_ = 0, timestamp_ = -1;
+  double fps_ = 0, duration_ = 0, time_base_ = 0, timestamp_ = -1, first_timestamp_ = -1;
   static constexpr int64_t kMaxErrorsInARow = 1000;
   int64_t frame_count_ = 0, decoded_ = 0, errors_ = 0, errors_in_a_row_ = 0;
   std::string last_error_;

@@ -12,10 +12,14 @@
 // last piece shorter than min_frames joins the episode before it. A video
 // with fewer than min_frames frames in all is reported as too short; a file
 // that cannot be decoded is reported and skipped (or, with strict, fails the
-// import). Episode metadata: kind "video", fps (the kept frames' rate),
+// import). A video whose decoded frames disagree with its container's frame
+// count, duration or rate (VideoReader::container_mismatch) is imported with
+// a warning, or under strict refused. Episode metadata: kind "video", fps (the kept frames' rate),
 // source (the video's absolute path), generator, and config, a JSON record
 // of how the frames came from the file:
-//   {"source_fps", "frame_step", "first_frame" (index among decoded frames),
+//   {"source_fps" (the container's claim), "measured_fps" (the decoded frames'
+//    timestamps'; the episode's fps is this / frame_step when known),
+//    "frame_step", "first_frame" (index among decoded frames),
 //    "width", "height", "center_crop", "resize", "rotation"}.
 #include <algorithm>
 #include <cctype>
@@ -66,6 +70,7 @@ struct VideoImportReport {
   int64_t frames = 0;            // frames written, all episodes
   std::vector<Problem> unreadable;  // skipped: could not be decoded
   std::vector<Problem> too_short;   // skipped: fewer than min_frames frames
+  std::vector<Problem> mismatched;  // imported, but the container's claims differ from the decoded frames
   Manifest manifest;             // as written to out_dir/manifest.json
 };
 
@@ -125,6 +130,7 @@ inline strata::Tensor<uint8_t> join_frames(const strata::Tensor<uint8_t>& a, con
 }  // namespace video_import_detail
 
 // Imports every video of `folder_or_file` into the dataset folder `out_dir`.
+// The folder appears whole when the import is done (stage_dataset_folder).
 // Throws VideoError when there is no video at all, when out_dir is unusable,
 // and (strict) for the first unreadable video; EpisodeError when a file cannot
 // be written.
@@ -137,7 +143,8 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
   if (videos.empty())
     throw VideoError("import_videos: no video files (*.mp4 *.avi *.mov *.mkv *.webm) in '" + folder_or_file + "'" +
                      (options.recursive ? "" : " (its subfolders were not searched)"));
-  prepare_dataset_folder(out_dir, options.force, "import_videos: output folder");
+  strata::io::StagedFolder folder = stage_dataset_folder(out_dir, options.force, "import_videos: output folder");
+  const std::string staged = folder.path().string();
 
   VideoImportReport report;
   report.videos = static_cast<int64_t>(videos.size());
@@ -171,10 +178,13 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
         Episode e;
         e.kind = EpisodeKind::Video;
         e.frames = frames;
-        e.fps = source_fps / static_cast<double>(step);
+        // The rate the timestamps give so far (containers' claimed rates can be wrong), else the claim.
+        const double rate = video.measured_fps() > 0 ? video.measured_fps() : source_fps;
+        e.fps = rate / static_cast<double>(step);
         e.generator = options.generator;
         e.source = source;
         e.config = {{"source_fps", video.fps()},
+                    {"measured_fps", video.measured_fps()},
                     {"frame_step", step},
                     {"first_frame", first_decoded},
                     {"width", options.width},
@@ -183,7 +193,7 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
                     {"resize", options.resize == Resize::area ? "area" : "bilinear"},
                     {"rotation", video.rotation()}};
         const std::string file = episode_file_name(static_cast<int64_t>(report.manifest.episodes.size()));
-        save_episode((fs::path(out_dir) / file).string(), e);
+        save_episode((fs::path(staged) / file).string(), e);
         report.manifest.episodes.push_back(manifest_entry(e, file));
         report.frames += e.num_frames();
       };
@@ -207,6 +217,10 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
           decoded_before_pending = decoded_before;
         }
       }
+      if (const std::string mismatch = video.container_mismatch(); !mismatch.empty()) {
+        if (options.strict) throw VideoError("video: '" + path + "': " + mismatch);
+        report.mismatched.push_back({path, mismatch});
+      }
       if (!pending.defined() || pending.shape()[0] < options.min_frames) {
         report.too_short.push_back({path, std::to_string(pending.defined() ? pending.shape()[0] : 0) +
                                               " frames at frame step " + std::to_string(step) + ", need at least " +
@@ -224,7 +238,8 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
                    {"frames", static_cast<double>(report.frames)}});
   }
   bar.finish();
-  write_manifest(out_dir, report.manifest);
+  write_manifest(staged, report.manifest);
+  folder.commit();
 
   log << "import: " << report.videos << " videos, " << report.imported << " imported into "
       << report.manifest.episodes.size() << " episodes (" << report.frames << " frames of " << options.width << "x"
@@ -232,6 +247,9 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
       << report.too_short.size() << " too short\n";
   for (const auto& p : report.unreadable) log << "  unreadable, skipped: " << p.reason << "\n";
   for (const auto& p : report.too_short) log << "  too short, skipped: " << p.path << ": " << p.reason << "\n";
+  for (const auto& p : report.mismatched)
+    log << "  warning: " << p.path << ": " << p.reason << " (imported with the decoded frames and their timestamps' "
+        << "rate; --strict refuses such a file)\n";
   return report;
 }
 

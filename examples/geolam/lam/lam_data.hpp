@@ -85,17 +85,15 @@ inline double split_key(uint64_t seed, int64_t episode) {
   return strata::Generator(seed).uniform_at(0, static_cast<uint64_t>(episode));
 }
 
-// A token folder's files (sorted), or the one file given.
+// A complete token folder's files, as its tokens.json lists them, or the one
+// file given.
 inline std::vector<std::string> token_paths(const std::string& where) {
   namespace fs = std::filesystem;
-  std::vector<std::string> out;
   if (fs::is_regular_file(where)) return {where};
   if (!fs::is_directory(where))
     throw std::runtime_error("tokens: '" + where + "' is neither a token file nor a folder of token files");
-  for (const auto& e : fs::directory_iterator(where))
-    if (e.is_regular_file() && e.path().extension() == ".safetensors") out.push_back(e.path().string());
-  if (out.empty()) throw std::runtime_error("tokens: folder '" + where + "' holds no .safetensors token files");
-  std::sort(out.begin(), out.end());
+  std::vector<std::string> out = token_folder_files(where);
+  if (out.empty()) throw std::runtime_error("tokens: folder '" + where + "' lists no token files");
   return out;
 }
 

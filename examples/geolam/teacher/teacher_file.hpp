@@ -35,12 +35,16 @@
 
 #include <strata/io.hpp>
 
+#include "geolam/common/folder_index.hpp"
 #include "geolam/teacher/teacher_outputs.hpp"
 
 namespace geolam {
 
 inline constexpr const char* kTeacherFormat = "geolam-teacher";
 inline constexpr int kTeacherVersion = 1;
+// A teacher folder's index (common/folder_index.hpp), written last by geolam_teacher.
+inline constexpr const char* kTeacherIndexFile = "teacher.json";
+inline constexpr const char* kTeacherIndexFormat = "geolam-teacher-index";
 // uv may leave [0,1] by this much (a point that leaves the image is still tracked).
 inline constexpr double kUvMargin = 1.0;
 // | |n| - 1 | allowed for a normal where visibility > 0 (a float32 round trip is ~1e-7).
@@ -300,18 +304,13 @@ inline std::string serialize_teacher(const TeacherOutputs& o, const TeacherFileI
   return strata::io::serialize_safetensors(entries, meta);
 }
 
-// Writes a temporary file beside `path` and renames it: a crash never leaves
-// a half-written teacher file under the final name.
+// Written crash-safely (strata/io/temp_file.hpp): a crash never leaves a
+// half-written teacher file under the final name.
 inline void save_teacher(const std::string& path, const TeacherOutputs& o, const TeacherFileInfo& info) {
-  const std::string bytes = serialize_teacher(o, info);
-  const std::string tmp = path + ".tmp";
-  strata::io::write_file(tmp, bytes);
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    const std::string why = ec.message();
-    std::filesystem::remove(tmp, ec);
-    teacher_detail::fail("save_teacher", "cannot rename '", tmp, "' to '", path, "': ", why);
+  try {
+    strata::io::write_file_atomic(path, serialize_teacher(o, info));
+  } catch (const strata::IoError& err) {
+    teacher_detail::fail("save_teacher", err.what());
   }
 }
 
@@ -367,6 +366,11 @@ inline TeacherFile load_teacher(const std::string& path) {
   } catch (const strata::Error& e) {
     teacher_detail::fail("load_teacher", e.what());
   }
+}
+
+// The teacher files of a complete geolam_teacher folder, as its index lists them.
+inline std::vector<std::string> teacher_folder_files(const std::string& dir) {
+  return read_folder_index(dir, kTeacherIndexFile, kTeacherIndexFormat, "geolam_teacher").files;
 }
 
 }  // namespace geolam

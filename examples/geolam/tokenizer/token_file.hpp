@@ -164,10 +164,7 @@ inline std::string serialize_tokens(const GeometryTokens& m, const std::string& 
 }
 
 inline void save_tokens(const std::string& path, const GeometryTokens& m, const std::string& source = "") {
-  std::string bytes = serialize_tokens(m, source);
-  strata::io::FileWriter w(path);
-  w.write(bytes);
-  w.close();
+  strata::io::write_file_atomic(path, serialize_tokens(m, source));
 }
 
 // Reads and validates a parsed file; `where` names it in messages.
@@ -227,6 +224,22 @@ inline TokenFile load_tokens(const std::string& path) {
   } catch (const strata::Error& e) {
     teacher_detail::fail("load_tokens", e.what());
   }
+}
+
+// A token folder's index (common/folder_index.hpp), written last by geolam_tokenizer.
+inline constexpr const char* kTokensIndexFile = "tokens.json";
+inline constexpr const char* kTokensIndexFormat = "geolam-tokens-index";
+
+// Writes a token folder's index: `files` as geolam_tokenizer lists them
+// ({"file", "source", "clips", ...} per token file), the config they were made with.
+inline void write_token_index(const std::string& dir, const nlohmann::json& files, const TokenizerConfig& cfg) {
+  write_folder_index(dir, kTokensIndexFile, kTokensIndexFormat, files,
+                     {{"config", cfg}, {"channels", kTokenChannelNames}});
+}
+
+// The token files of a complete geolam_tokenizer folder, as its index lists them.
+inline std::vector<std::string> token_folder_files(const std::string& dir) {
+  return read_folder_index(dir, kTokensIndexFile, kTokensIndexFormat, "geolam_tokenizer").files;
 }
 
 }  // namespace geolam

@@ -64,6 +64,7 @@
 #include <string>
 #include <vector>
 
+#include <strata/io/json_file.hpp>
 #include <strata/strata.hpp>
 
 #include "geolam/common/content_hash.hpp"
@@ -240,7 +241,7 @@ class CompareRunner {
     if (fs::exists(done)) {
       o_.log(key + " seed " + std::to_string(seed) + ": finished earlier, skipped");
       try {
-        CompareRecord r = compare_record_from_json(nlohmann::json::parse(read_text(done)));
+        CompareRecord r = compare_record_from_json(strata::io::read_json_file(done));
         if (r.row != key || r.seed != seed) throw std::runtime_error("it records '" + r.row + "' seed " + std::to_string(r.seed));
         return r;
       } catch (const std::exception& e) {
@@ -272,7 +273,7 @@ class CompareRunner {
       closed_loop(*p, r);
       r.eval_seconds = seconds_since(t0);
     }
-    write_text_atomic(done, to_json(r).dump(2) + "\n");
+    strata::io::write_json_file(done, to_json(r));
     o_.log(key + " seed " + std::to_string(seed) + ": ID " + std::to_string(r.id.successes) + "/" +
            std::to_string(r.id.trials) + ", OOD " + std::to_string(r.ood.successes) + "/" +
            std::to_string(r.ood.trials) + (r.trained ? ", open-loop action MSE " + compare_detail::fixed(r.action_mse, 4) : "") +
@@ -501,7 +502,7 @@ class CompareRunner {
                               {"rows", rows},
                               {"records", recs}};
     write_text_atomic((std::filesystem::path(o_.out) / "compare.md").string(), compare_markdown(s));
-    write_text_atomic((std::filesystem::path(o_.out) / "compare.json").string(), j.dump(2) + "\n");
+    strata::io::write_json_file((std::filesystem::path(o_.out) / "compare.json").string(), j);
   }
 
   static constexpr int64_t kProjectAfter = 20;

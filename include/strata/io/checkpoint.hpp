@@ -41,38 +41,11 @@ struct CheckpointData {
   }
 };
 
-namespace detail {
-inline void fsync_directory(const std::filesystem::path& dir) {
-  int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) throw_errno("cannot open folder", dir.string(), errno);
-  int rc = ::fsync(fd);
-  int err = errno;
-  ::close(fd);
-  if (rc != 0) throw_errno("cannot sync folder", dir.string(), err);
-}
-}  // namespace detail
-
 /// A safetensors file written crash-safely (see the header comment), with
 /// exactly the metadata given: for weight files that are not checkpoints.
 inline void save_safetensors_atomic(const std::string& path, const std::vector<TensorEntry>& entries,
                                     const Metadata& metadata = {}) {
-  namespace fs = std::filesystem;
-  fs::path target(path);
-  fs::path dir = target.parent_path();
-  const fs::path tmp = temp_path_for(target);
-  remove_stale_temp_files(dir);
-  try {
-    FileWriter w(tmp.string());
-    write_safetensors(w, entries, metadata);
-    w.sync();
-    w.close();
-    if (std::rename(tmp.c_str(), target.c_str()) != 0) detail::throw_errno("cannot rename into", path, errno);
-  } catch (...) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
-    throw;
-  }
-  detail::fsync_directory(dir);
+  write_file_atomic(path, [&](FileWriter& w) { write_safetensors(w, entries, metadata); });
 }
 
 /// Writes `data` to `path` atomically (see the header comment).

@@ -12,6 +12,7 @@
 #include <cerrno>
 #include <cstddef>
 #include <cstdint>
+#include <filesystem>
 #include <span>
 #include <string>
 #include <string_view>
@@ -25,6 +26,16 @@ namespace strata::io {
 namespace detail {
 [[noreturn]] inline void throw_errno(std::string_view what, const std::string& path, int err) {
   throw IoError(strata::detail::cat(what, " '", path, "': ", std::generic_category().message(err)));
+}
+
+// A rename or a new file survives a power cut only once its folder is synced.
+inline void fsync_directory(const std::filesystem::path& dir) {
+  int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) throw_errno("cannot open folder", dir.string(), errno);
+  int rc = ::fsync(fd);
+  int err = errno;
+  ::close(fd);
+  if (rc != 0) throw_errno("cannot sync folder", dir.string(), err);
 }
 }  // namespace detail
 

@@ -39,7 +39,9 @@
 /// bound loader (or from the step number) and every RNG in the Resumable, so
 /// a run stopped at any step and resumed ends with the bits of one that never
 /// stopped. SIGINT/SIGTERM (StopSignal) save a checkpoint at the next step
-/// boundary and return with stopped = true.
+/// boundary and return with stopped = true. Before the first step, a
+/// checkpoint folder whose file system cannot hold one more checkpoint of
+/// this run is an error (check_checkpoint_space).
 ///
 /// Ranks: only the rank whose RunRank::rank is 0 writes checkpoints and
 /// metrics and prints; every rank resumes from the same file. The loop needs
@@ -58,6 +60,7 @@
 #include <optional>
 #include <ostream>
 #include <string>
+#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -142,6 +145,28 @@ struct LoopResult {
   double loss_head(std::size_t n = 10) const { return head_mean(losses, n); }
   double loss_tail(std::size_t n = 10) const { return tail_mean(losses, n); }
 };
+
+/// Fails early when a checkpoint folder cannot hold the run's next
+/// checkpoint: `free_bytes` (what the folder's file system has free) against
+/// `checkpoint_bytes` (one checkpoint of this run: its tensors' bytes plus
+/// 1 MiB for the header and metadata). Throws IoError before any training
+/// step, instead of the first save failing after hours.
+inline void check_checkpoint_space(const std::string& dir, uint64_t checkpoint_bytes, uint64_t free_bytes) {
+  const uint64_t need = checkpoint_bytes + (uint64_t{1} << 20);
+  auto mib = [](uint64_t b) { return std::to_string((b + (uint64_t{1} << 20) - 1) >> 20) + " MiB"; };
+  check<IoError>(free_bytes >= need, "checkpoint folder '", dir, "' has ", mib(free_bytes),
+                 " free, and one checkpoint of this run takes about ", mib(need),
+                 ": free some space or give another folder, before the run starts rather than at its first save");
+}
+
+/// The bytes free to an unprivileged writer on the file system holding `dir`
+/// (its nearest existing parent), or nullopt when that cannot be read.
+inline std::optional<uint64_t> free_space_bytes(const std::string& dir) {
+  std::error_code ec;
+  const std::filesystem::space_info si = std::filesystem::space(dir, ec);
+  if (ec || si.available == static_cast<std::uintmax_t>(-1)) return std::nullopt;
+  return static_cast<uint64_t>(si.available);
+}
 
 /// The resume decision for a checkpoint folder: the file to restore (none:
 /// start fresh) and what was skipped on the way, by the policy above.
@@ -253,6 +278,11 @@ class TrainLoop {
     check<ValueError>(static_cast<bool>(step_fn), "TrainLoop::run: the step hook is empty");
     resume();
     const bool main = o_.rank.is_main();
+    if (main && manager_ && step_ < o_.steps) {
+      uint64_t bytes = 0;
+      for (const io::TensorEntry& e : capture(state_).tensors) bytes += e.bytes.size();
+      if (const auto free = free_space_bytes(manager_->dir())) check_checkpoint_space(manager_->dir(), bytes, *free);
+    }
     LoopResult r;
     r.first_step = step_;
     r.resumed_from = r.checkpoint = resumed_from_;

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# The data tools killed with SIGKILL at random points, then run again: the
+# final folders are byte-identical to an uninterrupted run's, and no staged
+# folder, temp file or partial output is left anywhere.
+#
+#   kill_data_tools.sh GEOLAM_DATA GEOLAM_TEACHER GEOLAM_TOKENIZER WORK_DIR [KILLS]
+set -euo pipefail
+data_bin=$1 teacher_bin=$2 tokenizer_bin=$3 work=$4 kills=${5:-8}
+rm -rf "$work"
+mkdir -p "$work"
+cd "$work"
+
+# One command per tool; each reads the previous one's finished folder. The
+# tool replaces the shell (exec), so the pid a kill gets is the tool's.
+generate() { exec "$data_bin" generate --out world --human 12 --robot 2 --size 32 --seed 5 --threads 1 >/dev/null 2>&1; }
+teacher() { exec "$teacher_bin" --data world --out teacher --clips-per-episode 8 --seed 2 --threads 1 >/dev/null 2>&1; }
+tokenize() { exec "$tokenizer_bin" teacher --out tokens --threads 1 >/dev/null 2>&1; }
+run() { ("$@"); }  # in a subshell: exec must not replace this script
+
+fail() { echo "kill_data_tools: $*" >&2; exit 1; }
+
+# Leftovers: anything staged, set aside or half-written.
+check_clean() {
+  local left
+  left=$(find . -name '*.tmp-*' -print)
+  [ -z "$left" ] || fail "left behind after $1: $left"
+}
+
+# The uninterrupted outputs, kept under ref/.
+run generate && run teacher && run tokenize || fail "an uninterrupted run failed"
+check_clean "the uninterrupted runs"
+mkdir ref
+cp -a world teacher tokens ref/
+
+RANDOM=17  # the same kill points every run
+for tool in generate teacher tokenize; do
+  out=$tool
+  [ "$tool" = generate ] && out=world
+  [ "$tool" = tokenize ] && out=tokens
+  # How long an uninterrupted run takes, in milliseconds: kills land inside it.
+  rm -rf "$out"
+  t0=$(date +%s%N)
+  run $tool || fail "$tool failed"
+  span=$(( ($(date +%s%N) - t0) / 1000000 ))
+  [ "$span" -ge 1 ] || span=1
+  killed_inside=0
+  for ((i = 0; i < kills; i++)); do
+    rm -rf "$out"
+    delay_ms=$(( RANDOM % span ))
+    $tool &  # a background job is a subshell already: exec replaces it
+    pid=$!
+    sleep "$(printf '0.%03d' "$delay_ms")"
+    if kill -KILL "$pid" 2>/dev/null; then killed_inside=$((killed_inside + 1)); fi
+    wait "$pid" 2>/dev/null || true
+    if [ -e "$out" ]; then
+      # Killed after the rename: the folder must be the whole one.
+      diff -r "$out" "ref/$out" >/dev/null || fail "$tool killed at ${delay_ms} ms published a folder unlike ref/$out"
+    fi
+    rm -rf "$out"
+    run $tool || fail "$tool failed when run again after a kill at ${delay_ms} ms"
+    diff -r "$out" "ref/$out" >/dev/null || fail "$tool run again after a kill at ${delay_ms} ms differs from ref/$out"
+    check_clean "$tool killed at ${delay_ms} ms and run again"
+  done
+  echo "kill_data_tools: $tool: $kills kills within ${span} ms ($killed_inside while it ran), outputs identical, nothing left"
+  [ "$killed_inside" -ge 1 ] || fail "$tool: no kill landed while it ran (the run is too short to test)"
+done
