@@ -337,6 +337,28 @@ TEST(VideoReaderErrors, DecodedFramesAreComparedWithTheContainersClaims) {
   EXPECT_NE(m.find("the container claims 40 frames"), std::string::npos) << m;
 }
 
+// Probing the rate decodes frames ahead; they are handed out after, as if never probed.
+TEST(VideoReader, ProbingTheRateChangesNoFrame) {
+  video_test::QuietFFmpeg quiet;
+  TempDir dir;
+  const auto frames = make_frames(30, 16, 16, [](int64_t t, int64_t y, int64_t x, int c) {
+    return static_cast<uint32_t>(((t * 16 + y) * 16 + x) * 3 + c) * 2654435761u >> 24;
+  });
+  const std::string path = dir.file("probe.mkv");
+  video_test::write_video(path, frames);  // 12 fps
+  VideoReader plain(path), probed(path);
+  EXPECT_NEAR(probed.probe_fps(), 12.0, 0.05);  // Matroska stores milliseconds: 83 or 84 ms apart
+  EXPECT_EQ(probed.frames_decoded(), 0) << "frames decoded ahead are not handed out yet";
+  EXPECT_NEAR(probed.probe_fps(40), 12.0, 0.05) << "probing past the end keeps every frame";
+  const Tensor<uint8_t> a = plain.read_all(-1, 2), b = probed.read_all(-1, 2);
+  EXPECT_EQ(a.shape(), b.shape());
+  EXPECT_EQ(a.to_vector(), b.to_vector());
+  EXPECT_EQ(b.size(0), 15);
+  EXPECT_TRUE(probed.at_end());
+  EXPECT_NEAR(probed.measured_fps(), 12.0, 0.05);
+  EXPECT_EQ(probed.container_mismatch(), "");
+}
+
 TEST(VideoReaderErrors, AudioOnlyFileHasNoVideoStream) {
   TempDir dir;
   const std::string path = dir.file("sound.mp4");  // a WAV, whatever its name says

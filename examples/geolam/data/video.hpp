@@ -54,6 +54,7 @@ extern "C" {
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <deque>
 #include <filesystem>
 #include <memory>
 #include <string>
@@ -328,8 +329,28 @@ class VideoReader {
   }
 
   int64_t frames_decoded() const { return decoded_; }
-  // Whether decoding reached the end of the stream.
-  bool at_end() const { return finished_; }
+  // Whether every frame of the stream has been handed out.
+  bool at_end() const { return finished_ && ahead_.empty(); }
+  // Decodes up to `frames` frames ahead (kept, and handed out in order by
+  // the next calls as if never probed) and returns the rate their timestamps
+  // give, 0 when fewer than two carry one: a container's claimed rate can be
+  // wrong, and a frame step chosen from it then keeps the wrong frames.
+  double probe_fps(int frames = 16) {
+    if (!open_) fail("video: probe_fps: no file is open");
+    while (static_cast<int>(ahead_.size()) < frames && decode_raw()) {
+      ahead_.emplace_back(av_frame_clone(frame_.get()));
+      if (!ahead_.back()) fail("video: out of memory probing '", path_, "'");
+    }
+    double first = -1, last = -1;
+    int64_t n = 0;
+    for (const auto& f : ahead_) {
+      const double t = seconds_of(f.get());
+      if (t < 0) continue;
+      if (n++ == 0) first = t;
+      last = t;
+    }
+    return n >= 2 && last > first ? static_cast<double>(n - 1) / (last - first) : 0.0;
+  }
   // The frame rate the decoded frames' timestamps give ((n - 1) / span), 0
   // before two frames with timestamps.
   double measured_fps() const {
@@ -340,7 +361,7 @@ class VideoReader {
   // the container's frame count, duration and rate within
   // kContainerTolerance, else a sentence saying what differs.
   std::string container_mismatch() const {
-    if (!finished_ || decoded_ == 0) return "";
+    if (!at_end() || decoded_ == 0) return "";
     auto off = [](double got, double claimed, double floor) {
       return claimed > 0 && std::abs(got - claimed) > std::max(floor, kContainerTolerance * claimed);
     };
@@ -393,24 +414,42 @@ class VideoReader {
     ++errors_in_a_row_;
     last_error_ = std::string(where) + ": " + detail::av_error_string(err);
     if (options_.strict)
-      fail("video: '", path_, "' is corrupt after ", decoded_, " frames (", last_error_, ")");
+      fail("video: '", path_, "' is corrupt after ", raw_decoded_, " frames (", last_error_, ")");
     // A decoder that keeps failing (or a file of garbage) must end, not spin.
     if (errors_in_a_row_ > kMaxErrorsInARow)
-      fail("video: '", path_, "' is corrupt: ", errors_in_a_row_, " errors in a row after ", decoded_,
+      fail("video: '", path_, "' is corrupt: ", errors_in_a_row_, " errors in a row after ", raw_decoded_,
            " frames (last: ", last_error_, ")");
   }
 
-  // Decodes the next frame into frame_. false at the end of the stream.
+  // The next frame into frame_: one decoded ahead by probe_fps, else a new
+  // one. false at the end of the stream.
   bool decode() {
     if (!open_) fail("video: no file is open");
+    if (!ahead_.empty()) {
+      av_frame_unref(frame_.get());
+      av_frame_move_ref(frame_.get(), ahead_.front().get());
+      ahead_.pop_front();
+    } else if (!decode_raw()) {
+      return false;
+    }
+    ++decoded_;
+    timestamp_ = seconds_of(frame_.get());
+    if (decoded_ == 1) first_timestamp_ = timestamp_;
+    return true;
+  }
+
+  double seconds_of(const AVFrame* f) const {
+    const int64_t pts = f->best_effort_timestamp;
+    return pts == AV_NOPTS_VALUE ? -1.0 : static_cast<double>(pts) * time_base_;
+  }
+
+  // Decodes the next frame of the stream into frame_. false at its end.
+  bool decode_raw() {
     while (!finished_) {
       int r = avcodec_receive_frame(codec_.get(), frame_.get());
       if (r == 0) {
-        ++decoded_;
+        ++raw_decoded_;
         errors_in_a_row_ = 0;
-        const int64_t pts = frame_->best_effort_timestamp;
-        timestamp_ = pts == AV_NOPTS_VALUE ? -1.0 : static_cast<double>(pts) * time_base_;
-        if (decoded_ == 1) first_timestamp_ = timestamp_;
         return true;
       }
       if (r == AVERROR_EOF) {
@@ -444,7 +483,7 @@ class VideoReader {
       }
       av_packet_unref(packet_.get());
     }
-    if (decoded_ == 0 && errors_ > 0)
+    if (raw_decoded_ == 0 && errors_ > 0)
       fail("video: '", path_, "' is corrupt: no frame could be decoded (", errors_, " errors, last: ",
            last_error_, ")");
     return false;
@@ -532,7 +571,8 @@ class VideoReader {
   int width_ = 0, height_ = 0, out_width_ = 0, out_height_ = 0, rotation_ = 0;
   double fps_ = 0, duration_ = 0, time_base_ = 0, timestamp_ = -1, first_timestamp_ = -1;
   static constexpr int64_t kMaxErrorsInARow = 1000;
-  int64_t frame_count_ = 0, decoded_ = 0, errors_ = 0, errors_in_a_row_ = 0;
+  int64_t frame_count_ = 0, decoded_ = 0, raw_decoded_ = 0, errors_ = 0, errors_in_a_row_ = 0;
+  std::deque<std::unique_ptr<AVFrame, detail::FrameFreer>> ahead_;  // decoded by probe_fps, not yet handed out
   std::string last_error_;
   bool open_ = false, draining_ = false, finished_ = false;
 };

@@ -8,7 +8,8 @@
 //
 // Each video (*.mp4 *.avi *.mov *.mkv *.webm, sorted by path, non-recursive
 // unless asked) is decoded once, in order, keeping every n-th frame to come
-// near target_fps, and cut into episodes of at most episode_frames frames; a
+// near target_fps (n from the rate of its first 16 frames' timestamps, not
+// the container's claim), and cut into episodes of at most episode_frames frames; a
 // last piece shorter than min_frames joins the episode before it. A video
 // with fewer than min_frames frames in all is reported as too short; a file
 // that cannot be decoded is reported and skipped (or, with strict, fails the
@@ -165,8 +166,10 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
     const std::size_t episodes_before = report.manifest.episodes.size();
     try {
       VideoReader video(path, ropt);
-      const int64_t step = frame_step_for_fps(video.fps(), options.target_fps);
-      const double source_fps = video.fps() > 0 ? video.fps() : 30.0;  // unknown: the commonest rate
+      // The rate of the first frames' timestamps, else the container's claim, else the commonest rate.
+      const double probed = video.probe_fps();
+      const double source_fps = probed > 0 ? probed : video.fps() > 0 ? video.fps() : 30.0;
+      const int64_t step = frame_step_for_fps(source_fps, options.target_fps);
       const std::string source = fs::absolute(path).lexically_normal().string();
       const int64_t chunk = options.episode_frames > 0 ? options.episode_frames : 0;
 
@@ -178,7 +181,7 @@ inline VideoImportReport import_videos(const std::string& folder_or_file, const 
         Episode e;
         e.kind = EpisodeKind::Video;
         e.frames = frames;
-        // The rate the timestamps give so far (containers' claimed rates can be wrong), else the claim.
+        // The rate the timestamps give so far (containers' claimed rates can be wrong).
         const double rate = video.measured_fps() > 0 ? video.measured_fps() : source_fps;
         e.fps = rate / static_cast<double>(step);
         e.generator = options.generator;
