@@ -30,12 +30,13 @@ foreach(_dir IN LISTS _strata_example_dirs)
   endif()
 endforeach()
 
-# The data tools killed (SIGKILL) at random points and run again: their output
-# folders end byte-identical to an uninterrupted run's, with nothing left over.
-if(STRATA_BUILD_TESTS AND TARGET geolam_data AND TARGET geolam_teacher AND TARGET geolam_tokenizer)
+# The data tools killed (SIGKILL) at random points and run again: their outputs
+# end byte-identical to an uninterrupted run's, with nothing left over.
+if(STRATA_BUILD_TESTS AND TARGET geolam_data AND TARGET geolam_teacher AND TARGET geolam_tokenizer
+   AND TARGET geolam_wam)
   add_test(NAME data_tools_survive_kill
            COMMAND bash "${PROJECT_SOURCE_DIR}/tests/integrity/kill_data_tools.sh" $<TARGET_FILE:geolam_data>
-                   $<TARGET_FILE:geolam_teacher> $<TARGET_FILE:geolam_tokenizer>
+                   $<TARGET_FILE:geolam_teacher> $<TARGET_FILE:geolam_tokenizer> $<TARGET_FILE:geolam_wam>
                    "${CMAKE_CURRENT_BINARY_DIR}/kill_data_tools" 12)
   set_tests_properties(data_tools_survive_kill PROPERTIES LABELS integration)
 endif()

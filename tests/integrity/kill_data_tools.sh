@@ -3,18 +3,22 @@
 # final folders are byte-identical to an uninterrupted run's, and no staged
 # folder, temp file or partial output is left anywhere.
 #
-#   kill_data_tools.sh GEOLAM_DATA GEOLAM_TEACHER GEOLAM_TOKENIZER WORK_DIR [KILLS]
+#   kill_data_tools.sh GEOLAM_DATA GEOLAM_TEACHER GEOLAM_TOKENIZER GEOLAM_WAM WORK_DIR [KILLS]
+#
+# The tools: geolam_data generate, geolam_teacher, geolam_tokenizer (folders)
+# and geolam_wam cache (one file).
 set -euo pipefail
-data_bin=$1 teacher_bin=$2 tokenizer_bin=$3 work=$4 kills=${5:-8}
+data_bin=$1 teacher_bin=$2 tokenizer_bin=$3 wam_bin=$4 work=$5 kills=${6:-8}
 rm -rf "$work"
 mkdir -p "$work"
 cd "$work"
 
 # One command per tool; each reads the previous one's finished folder. The
 # tool replaces the shell (exec), so the pid a kill gets is the tool's.
-generate() { exec "$data_bin" generate --out world --human 12 --robot 2 --size 32 --seed 5 --threads 1 >/dev/null 2>&1; }
+generate() { exec "$data_bin" generate --out world --human 12 --robot 3 --size 48 --seed 5 --threads 1 >/dev/null 2>&1; }
 teacher() { exec "$teacher_bin" --data world --out teacher --clips-per-episode 8 --seed 2 --threads 1 >/dev/null 2>&1; }
 tokenize() { exec "$tokenizer_bin" teacher --out tokens --threads 1 >/dev/null 2>&1; }
+cache() { exec "$wam_bin" cache --data world --ev ev.safetensors --out cache.safetensors --batch 4 --threads 1 --no-progress >/dev/null 2>&1; }
 run() { ("$@"); }  # in a subshell: exec must not replace this script
 
 fail() { echo "kill_data_tools: $*" >&2; exit 1; }
@@ -28,15 +32,20 @@ check_clean() {
 
 # The uninterrupted outputs, kept under ref/.
 run generate && run teacher && run tokenize || fail "an uninterrupted run failed"
+# The cache's E_v (one optimizer step: the cache only needs a valid encoder).
+"$wam_bin" encoder --out ev.safetensors --image-size 48 --steps 1 --batch 2 --threads 1 --no-progress >/dev/null 2>&1 ||
+  fail "geolam_wam encoder failed"
+run cache || fail "an uninterrupted cache run failed"
 check_clean "the uninterrupted runs"
 mkdir ref
-cp -a world teacher tokens ref/
+cp -a world teacher tokens cache.safetensors ref/
 
 RANDOM=17  # the same kill points every run
-for tool in generate teacher tokenize; do
+for tool in generate teacher tokenize cache; do
   out=$tool
   [ "$tool" = generate ] && out=world
   [ "$tool" = tokenize ] && out=tokens
+  [ "$tool" = cache ] && out=cache.safetensors
   # How long an uninterrupted run takes, in milliseconds: kills land inside it.
   rm -rf "$out"
   t0=$(date +%s%N)
@@ -53,8 +62,8 @@ for tool in generate teacher tokenize; do
     if kill -KILL "$pid" 2>/dev/null; then killed_inside=$((killed_inside + 1)); fi
     wait "$pid" 2>/dev/null || true
     if [ -e "$out" ]; then
-      # Killed after the rename: the folder must be the whole one.
-      diff -r "$out" "ref/$out" >/dev/null || fail "$tool killed at ${delay_ms} ms published a folder unlike ref/$out"
+      # Killed after the rename: the output must be the whole one.
+      diff -r "$out" "ref/$out" >/dev/null || fail "$tool killed at ${delay_ms} ms published an output unlike ref/$out"
     fi
     rm -rf "$out"
     run $tool || fail "$tool failed when run again after a kill at ${delay_ms} ms"
