@@ -11,7 +11,9 @@
 // and compared with the file first, so that a changed world generator cannot
 // silently pair pixels with another scene's geometry. Episodes of kind
 // "video" have no geometry and are skipped. The output depends only on the
-// dataset and the flags, not on --threads.
+// dataset and the flags, not on --threads. The folder is built beside --out
+// and renamed into place with its index, teacher.json, written last
+// (strata/io/staged_folder.hpp): a failed run leaves no teacher folder.
 #include <CLI/CLI.hpp>
 
 #include <algorithm>

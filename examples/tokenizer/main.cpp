@@ -1,15 +1,17 @@
 // geolam_tokenizer: teacher files -> geometry-motion token files, the
 // training targets M* of GeoLAM's L_geo (examples/geolam/tokenizer/).
 //
-//   geolam_tokenizer data/train/teacher --out data/train/tokens     # every teacher_*.safetensors in the folder
+//   geolam_tokenizer data/train/teacher --out data/train/tokens     # the files its teacher.json lists
 //   geolam_tokenizer teacher_00003.safetensors --out t3.safetensors --regions 2x2
 //   geolam_tokenizer data/train/teacher --out tok --config tokenizer.json --epsilon 0
 //   geolam_tokenizer --print-config > tokenizer.json                # the defaults, to edit
 //
 // One token file per teacher file: into a folder (teacher_00000 ->
 // tokens_00000.safetensors, plus tokens.json, an index with per-file stats),
-// or, for a single input, to the named .safetensors file. A bad input file
-// stops the run with a message naming it and exit status 1. Flags override
+// or, for a single input, to the named .safetensors file. A token folder is
+// built beside --out and renamed into place, tokens.json last, so a failed
+// run leaves none; a teacher folder without its teacher.json is refused. A bad
+// input file stops the run with a message naming it and exit status 1. Flags override
 // --config; the output does not depend on --threads.
 #include <CLI/CLI.hpp>
 

@@ -17,8 +17,10 @@
 /// renamed aside, the new folder renamed in, and the old one removed, so a
 /// crash in between leaves the old folder under a temp name that the next
 /// writer clears (and the target missing, never mixed).
+#include <fcntl.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cstdio>
 #include <filesystem>
 #include <string>
