@@ -1,5 +1,5 @@
 // What the files' checksums cost: CRC32C throughput (the CPU's crc32
-// instruction and the portable tables), and a safetensors file of 256 MiB
+// instruction in three streams, and the portable tables) in L2 and from memory, and a safetensors file of 256 MiB
 // saved with and without its checksums and opened with and without verifying
 // them. The file sits in the page cache, so the numbers are the CPU's cost,
 // not the disk's. Report ms per GiB: 1000 / (GiB/s).
@@ -27,12 +27,14 @@ const strata::Tensor<float>& payload() {
   return t;
 }
 
+// range(1) bytes: 256 KiB stays in L2 (the instruction's own speed), 256 MiB
+// streams from memory (what a large file's check meets).
 void BM_Crc32c(benchmark::State& st) {
   const auto* p = reinterpret_cast<const std::byte*>(payload().data());
-  const std::span<const std::byte> bytes(p, static_cast<std::size_t>(kBytes));
+  const std::span<const std::byte> bytes(p, static_cast<std::size_t>(st.range(1)));
   const bool hardware = st.range(0) == 1;
   for (auto _ : st) benchmark::DoNotOptimize(hardware ? strata::io::crc32c(bytes) : strata::io::crc32c_portable(bytes));
-  st.SetBytesProcessed(static_cast<int64_t>(st.iterations()) * kBytes);
+  st.SetBytesProcessed(static_cast<int64_t>(st.iterations()) * st.range(1));
 }
 
 // Serialized into memory: the file's bytes, with or without computing their CRCs.
@@ -62,7 +64,14 @@ void BM_SafetensorsOpenAndRead(benchmark::State& st) {
   std::filesystem::remove(path);
 }
 
-BENCHMARK(BM_Crc32c)->ArgName("hardware")->Arg(1)->Arg(0)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Crc32c)
+    ->ArgNames({"hardware", "bytes"})
+    ->Args({1, 256 << 10})
+    ->Args({0, 256 << 10})
+    ->Args({1, kBytes})
+    ->Args({0, kBytes})
+    ->UseRealTime()
+    ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_SafetensorsSerialize)->ArgName("checksums")->Arg(0)->Arg(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SafetensorsOpenAndRead)->ArgName("verify")->Arg(0)->Arg(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 

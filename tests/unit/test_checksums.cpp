@@ -58,6 +58,29 @@ TEST(Crc32c, HardwareAgreesWithTablesAndContinues) {
   EXPECT_EQ(io::crc32c(all.subspan(1000), io::crc32c(all.first(1000))), io::crc32c(all));
 }
 
+// Past three blocks of 8 KiB the hardware path runs three streams and joins
+// them: every length around the block boundaries agrees with the tables.
+TEST(Crc32c, InterleavedStreamsAgreeWithTablesOnLongInputs) {
+  Generator gen(5);
+  const std::size_t size = 3 * 3 * 8192 + 64;
+  const uint64_t base = gen.reserve(size);
+  std::string data(size, '\0');
+  for (std::size_t i = 0; i < size; ++i)
+    data[i] = static_cast<char>(static_cast<int>(gen.uniform_at(base, i) * 256.0));
+  for (std::size_t n : std::initializer_list<std::size_t>{3 * 8192 - 1, 3 * 8192, 3 * 8192 + 1, 3 * 8192 + 13,
+                                                           6 * 8192, 6 * 8192 + 7, size - 3})
+    for (std::size_t start : std::initializer_list<std::size_t>{0, 3}) {
+      const auto piece = as_bytes(data).subspan(start, n);
+      EXPECT_EQ(io::crc32c(piece), io::crc32c_portable(piece)) << "start " << start << ", length " << n;
+      EXPECT_EQ(io::crc32c(piece, 0x12345678u), io::crc32c_portable(piece, 0x12345678u)) << "continued, " << n;
+    }
+  // The join's arithmetic: multiplying by x^(8n) is n zero bytes.
+  const std::string zeros(100, '\0');
+  const uint32_t r = 0xDEADBEEFu;
+  EXPECT_EQ(io::detail::crc32c_multiply(io::detail::crc32c_zeros(100), r),
+            io::detail::crc32c_software(r, reinterpret_cast<const unsigned char*>(zeros.data()), zeros.size()));
+}
+
 std::vector<TensorEntry> entries() {
   return {TensorEntry::from("w", from_vector<float>({1.0f, -2.0f, 3.5f}, {3})),
           TensorEntry::from("idx", from_vector<int64_t>({5, 6}, {2})),

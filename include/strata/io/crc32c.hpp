@@ -2,7 +2,8 @@
 /// @file
 /// CRC32C (Castagnoli, reflected polynomial 0x82F63B78), the checksum of the
 /// files strata writes (safetensors.hpp). With SSE4.2 it runs on the CPU's
-/// `crc32` instruction, 8 bytes at a time; without it, on slicing-by-8 tables.
+/// `crc32` instruction, 8 bytes at a time in three interleaved streams;
+/// without it, on slicing-by-8 tables.
 /// Both give the same value (tested), which is the one iSCSI, ext4 and
 /// Snappy's framing use: crc32c("123456789") == 0xE3069283.
 #include <array>
@@ -53,9 +54,48 @@ inline uint32_t crc32c_software(uint32_t crc, const unsigned char* p, std::size_
   return crc;
 }
 
+// a(x)·b(x) mod P, both in the register's bit order (bit 31 holds x^0): a
+// register times a(x) is the register after a(x)'s worth of zero bytes.
+inline uint32_t crc32c_multiply(uint32_t a, uint32_t b) {
+  uint32_t product = 0;
+  for (uint32_t m = 1u << 31; m != 0; m >>= 1) {
+    if (a & m) product ^= b;
+    b = (b >> 1) ^ (0x82F63B78u & (0u - (b & 1u)));  // b·x
+  }
+  return product;
+}
+
+// x^(8n) mod P: what n zero bytes do to a register (multiply by it).
+inline uint32_t crc32c_zeros(std::size_t n) {
+  const auto& t = crc32c_tables();
+  uint32_t c = 1u << 31;  // x^0
+  for (std::size_t i = 0; i < n; ++i) c = (c >> 8) ^ t[0][c & 0xFFu];
+  return c;
+}
+
 #ifdef STRATA_CRC32C_HARDWARE
+// The crc32 instruction has a latency of 3 cycles and a throughput of 1, so
+// one dependency chain runs at a third of its speed. Three streams over
+// three adjacent blocks run at full speed; the registers are joined because
+// a CRC is linear: R(r, B) = R(0, B) ^ r·x^(8|B|) mod P.
 inline uint32_t crc32c_hardware(uint32_t crc, const unsigned char* p, std::size_t n) {
+  constexpr std::size_t kBlock = 8192;  // bytes per stream: the two joins cost under 2 % of a block
+  static const uint32_t block_zeros = crc32c_zeros(kBlock);
   uint64_t c = crc;
+  for (; n >= 3 * kBlock; p += 3 * kBlock, n -= 3 * kBlock) {
+    uint64_t c1 = 0, c2 = 0;
+    for (std::size_t i = 0; i < kBlock; i += 8) {
+      uint64_t v0, v1, v2;
+      std::memcpy(&v0, p + i, 8);
+      std::memcpy(&v1, p + kBlock + i, 8);
+      std::memcpy(&v2, p + 2 * kBlock + i, 8);
+      c = _mm_crc32_u64(c, v0);
+      c1 = _mm_crc32_u64(c1, v1);
+      c2 = _mm_crc32_u64(c2, v2);
+    }
+    const uint32_t ab = crc32c_multiply(block_zeros, static_cast<uint32_t>(c)) ^ static_cast<uint32_t>(c1);
+    c = crc32c_multiply(block_zeros, ab) ^ static_cast<uint32_t>(c2);
+  }
   for (; n >= 8; p += 8, n -= 8) {
     uint64_t v;
     std::memcpy(&v, p, 8);
