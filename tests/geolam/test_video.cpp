@@ -335,6 +335,19 @@ TEST(VideoReaderErrors, DecodedFramesAreComparedWithTheContainersClaims) {
   r.read_all();
   const std::string m = r.container_mismatch();
   EXPECT_NE(m.find("the container claims 40 frames"), std::string::npos) << m;
+  // The same from a real clip: realshort.mp4's frames in an AVI, cut in half.
+  if (const auto real = video_test::imageio_video("realshort.mp4")) {
+    const Tensor<uint8_t> clip = VideoReader(*real, at_size(64, 64)).read_all();
+    const std::string avi = dir.file("realshort.avi"), half = dir.file("realshort_half.avi");
+    video_test::write_video(avi, clip);
+    const std::string b = video_test::read_bytes(avi);
+    video_test::write_bytes(half, b.substr(0, b.size() / 2));
+    VideoReader h(half);
+    h.read_all();
+    EXPECT_NE(h.container_mismatch().find("the container claims " + std::to_string(clip.size(0)) + " frames"),
+              std::string::npos)
+        << h.container_mismatch();
+  }
 }
 
 // Probing the rate decodes frames ahead; they are handed out after, as if never probed.
@@ -561,6 +574,34 @@ TEST(VideoImport, FolderOfVideosBecomesEpisodes) {
     EXPECT_GT(geolam::count_endpoint_pairs(e.num_frames()), 0);  // stride 5 fits
     first += n;
   }
+}
+
+TEST(VideoImport, AVideoThatDisagreesWithItsContainerWarnsOrUnderStrictIsRefused) {
+  video_test::QuietFFmpeg quiet;
+  TempDir src, out;
+  const auto frames = make_frames(40, 16, 16, [](int64_t t, int64_t y, int64_t x, int c) {
+    return static_cast<uint32_t>(((t * 16 + y) * 16 + x) * 3 + c) * 2654435761u >> 24;
+  });
+  video_test::write_video(src.file("full.avi"), frames);
+  const std::string bytes = video_test::read_bytes(src.file("full.avi"));
+  std::filesystem::remove(src.file("full.avi"));
+  video_test::write_bytes(src.file("cut.avi"), bytes.substr(0, bytes.size() / 2));
+  geolam::VideoImportOptions opt;
+  opt.width = opt.height = 16;
+  opt.target_fps = 0;
+  opt.min_frames = 2;
+  std::ostringstream log;
+  opt.log = &log;
+  const auto r = geolam::import_videos(src.path().string(), out.file("warned"), opt);
+  ASSERT_EQ(r.mismatched.size(), 1u);
+  EXPECT_NE(r.mismatched[0].reason.find("the container claims 40 frames"), std::string::npos) << r.mismatched[0].reason;
+  EXPECT_NE(log.str().find("warning: " + src.file("cut.avi")), std::string::npos) << log.str();
+  EXPECT_EQ(r.manifest.episodes.size(), 1u) << "imported with the frames it has";
+  opt.strict = true;  // the cut packet refuses it first (strict decoding); either way it names the file
+  EXPECT_NE(expect_video_error([&] { geolam::import_videos(src.path().string(), out.file("refused"), opt); })
+                .find(src.file("cut.avi")),
+            std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(out.file("refused")));
 }
 
 TEST(VideoImport, ErrorsAndStrictMode) {
