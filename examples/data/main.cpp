@@ -149,18 +149,21 @@ int run_generate(const GenerateArgs& a) {
                 " --frames " + std::to_string(a.frames) + " --size " + std::to_string(a.size);
   m.episodes = std::move(entries);
   geolam::write_manifest(staged, m);
+  const auto publish = std::chrono::steady_clock::now();
   folder.commit();  // the dataset appears whole, manifest and all
-
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const auto now = std::chrono::steady_clock::now();
+  const double seconds = std::chrono::duration<double>(now - start).count();
+  const double publish_seconds = std::chrono::duration<double>(now - publish).count();
   int64_t frames = 0;
   uintmax_t bytes = 0;
   for (const auto& e : m.episodes) {
     frames += e.frames;
     bytes += fs::file_size(fs::path(a.out) / e.file);
   }
-  std::printf("wrote %lld episodes (%d human, %d robot in domain %s), %lld frames of %dx%d, %s, to %s in %.1f s\n",
+  std::printf("wrote %lld episodes (%d human, %d robot in domain %s), %lld frames of %dx%d, %s, to %s in %.1f s "
+              "(of which %.1f s syncing and publishing the folder)\n",
               static_cast<long long>(n), a.human, a.robot, a.domain.c_str(), static_cast<long long>(frames), a.size,
-              a.size, human_bytes(bytes).c_str(), a.out.c_str(), seconds);
+              a.size, human_bytes(bytes).c_str(), a.out.c_str(), seconds, publish_seconds);
   return 0;
 }
 
