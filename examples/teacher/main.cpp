@@ -151,7 +151,7 @@ int run(const Args& a) {
   const std::string out = a.out.empty() ? (fs::path(a.data) / "teacher").string() : a.out;
   // Built beside `out` and renamed into place with its index, so a failed run
   // leaves no teacher folder (or the previous one) for the tokenizer to take.
-  strata::io::StagedFolder folder = geolam::stage_output_folder(out, a.force, "--out");
+  strata::io::StagedFolder folder = geolam::stage_output_folder(out, a.force, "--out", geolam::kTeacherIndexFile);
   const std::string config_json = nlohmann::json(cfg).dump();
 
   Totals tot;

@@ -85,8 +85,7 @@ geolam::TokenizerConfig make_config(const Args& a, const CLI::App& app) {
   return cfg;
 }
 
-// Inputs: files as given; a folder contributes its *.safetensors files, sorted.
-// A folder is a complete geolam_teacher folder: its files as teacher.json lists
+// Inputs: files as given; a folder is a complete geolam_teacher folder: its files as teacher.json lists
 // them (a folder whose teacher run did not finish has none, and is refused).
 std::vector<fs::path> expand_inputs(const std::vector<std::string>& inputs) {
   std::vector<fs::path> files;
@@ -148,7 +147,7 @@ int run(const Args& a, const geolam::TokenizerConfig& cfg) {
   // A folder is built beside --out and renamed into place with tokens.json,
   // so a failed run leaves no token folder (or the previous one).
   std::optional<strata::io::StagedFolder> folder;
-  if (!to_file) folder.emplace(geolam::stage_output_folder(a.out, a.force, "--out"));
+  if (!to_file) folder.emplace(geolam::stage_output_folder(a.out, a.force, "--out", geolam::kTokensIndexFile));
 
   Totals tot;
   nlohmann::json index = nlohmann::json::array();

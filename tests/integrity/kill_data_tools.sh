@@ -15,6 +15,7 @@ cd "$work"
 
 # One command per tool; each reads the previous one's finished folder. The
 # tool replaces the shell (exec), so the pid a kill gets is the tool's.
+generate_force() { exec "$data_bin" generate --out world --human 12 --robot 3 --size 48 --seed 5 --threads 1 --force >/dev/null 2>&1; }
 generate() { exec "$data_bin" generate --out world --human 12 --robot 3 --size 48 --seed 5 --threads 1 >/dev/null 2>&1; }
 teacher() { exec "$teacher_bin" --data world --out teacher --clips-per-episode 8 --seed 2 --threads 1 >/dev/null 2>&1; }
 tokenize() { exec "$tokenizer_bin" teacher --out tokens --threads 1 >/dev/null 2>&1; }
@@ -52,13 +53,14 @@ for tool in generate teacher tokenize cache; do
   run $tool || fail "$tool failed"
   span=$(( ($(date +%s%N) - t0) / 1000000 ))
   [ "$span" -ge 1 ] || span=1
+  [ "$tool" = generate ] && span_generate=$span
   killed_inside=0
   for ((i = 0; i < kills; i++)); do
     rm -rf "$out"
     delay_ms=$(( RANDOM % span ))
     $tool &  # a background job is a subshell already: exec replaces it
     pid=$!
-    sleep "$(printf '0.%03d' "$delay_ms")"
+    sleep "$((delay_ms / 1000)).$(printf '%03d' $((delay_ms % 1000)))"
     if kill -KILL "$pid" 2>/dev/null; then killed_inside=$((killed_inside + 1)); fi
     wait "$pid" 2>/dev/null || true
     if [ -e "$out" ]; then
@@ -73,3 +75,24 @@ for tool in generate teacher tokenize cache; do
   echo "kill_data_tools: $tool: $kills kills within ${span} ms ($killed_inside while it ran), outputs identical, nothing left"
   [ "$killed_inside" -ge 1 ] || fail "$tool: no kill landed while it ran (the run is too short to test)"
 done
+
+# --force over the complete dataset, killed at random points: the folder is
+# never missing or mixed (the old and the new one are the same bytes here, so
+# whichever is in place must equal ref/world).
+rm -rf world
+cp -a ref/world world
+killed_inside=0
+for ((i = 0; i < kills; i++)); do
+  delay_ms=$(( RANDOM % span_generate ))
+  generate_force &
+  pid=$!
+  sleep "$((delay_ms / 1000)).$(printf '%03d' $((delay_ms % 1000)))"
+  if kill -KILL "$pid" 2>/dev/null; then killed_inside=$((killed_inside + 1)); fi
+  wait "$pid" 2>/dev/null || true
+  [ -d world ] || fail "generate --force killed at ${delay_ms} ms left no dataset folder"
+  diff -r world ref/world >/dev/null || fail "generate --force killed at ${delay_ms} ms left a folder unlike ref/world"
+done
+run generate_force || fail "generate --force failed"
+diff -r world ref/world >/dev/null || fail "generate --force differs from ref/world"
+check_clean "generate --force killed and run again"
+echo "kill_data_tools: generate --force: $kills kills ($killed_inside while it ran), the dataset always whole, nothing left"

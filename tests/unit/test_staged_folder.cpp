@@ -93,6 +93,26 @@ TEST(StagedFolder, ANonEmptyTargetIsRefusedBeforeAnyWorkOrReplacedWhole) {
   fs::remove_all(parent);
 }
 
+// A target that is a link to a folder is the folder it leads to.
+TEST(StagedFolder, ASymlinkedTargetIsFilledWhereItLeads) {
+  const fs::path parent = parent_dir("symlink");
+  fs::create_directories(parent / "disk" / "data");
+  fs::create_directory_symlink(parent / "disk" / "data", parent / "data");
+  {
+    io::StagedFolder out(parent / "data");
+    EXPECT_EQ(out.target(), fs::canonical(parent / "disk" / "data"));
+    io::write_file((out.path() / "x.txt").string(), "x");
+    out.commit();
+  }
+  EXPECT_TRUE(fs::is_symlink(parent / "data")) << "the link stays a link";
+  EXPECT_EQ(names(parent / "disk" / "data"), (std::set<std::string>{"x.txt"}));
+  EXPECT_EQ(names(parent / "disk"), (std::set<std::string>{"data"})) << "nothing staged or set aside is left";
+  fs::remove(parent / "data");
+  fs::create_directory_symlink(parent / "nowhere", parent / "data");
+  EXPECT_THROW(io::StagedFolder(parent / "data"), IoError);
+  fs::remove_all(parent);
+}
+
 // A writer killed outright (here: a child that exits without committing or
 // unwinding) leaves its staged folder; the next writer beside it removes it.
 TEST(StagedFolder, AKilledWritersStagedFolderGoesWithTheNextWriter) {

@@ -28,12 +28,21 @@ inline void check_output_file(const std::string& path, const std::string& flag) 
 }
 
 // An output folder built beside `path` and renamed into place by commit()
-// (strata/io/staged_folder.hpp); `force` replaces an existing one, all of it.
-inline strata::io::StagedFolder stage_output_folder(const std::string& path, bool force, const std::string& flag) {
+// (strata/io/staged_folder.hpp). `force` replaces an existing one, all of it,
+// but only a folder this tool wrote (it holds `index_name`, the index the
+// tool writes last): never a dataset or another tool's output by mistake.
+inline strata::io::StagedFolder stage_output_folder(const std::string& path, bool force, const std::string& flag,
+                                                    const std::string& index_name) {
+  namespace fs = std::filesystem;
   std::error_code ec;
-  if (!force && std::filesystem::is_directory(path, ec) && !std::filesystem::is_empty(path, ec))
-    throw std::runtime_error(flag + ": '" + path + "' is not empty; pass --force to replace it (all of it) once the "
-                             "new one is complete");
+  if (fs::is_directory(path, ec) && !fs::is_empty(path, ec)) {
+    if (!force)
+      throw std::runtime_error(flag + ": '" + path + "' is not empty; pass --force to replace it (all of it) once the "
+                               "new one is complete");
+    if (!fs::exists(fs::path(path) / index_name))
+      throw std::runtime_error(flag + ": '" + path + "' has no " + index_name +
+                               ", so this tool did not write it; it is not replaced, even with --force");
+  }
   try {
     return strata::io::StagedFolder(path, force ? strata::io::StagedFolder::Existing::replace
                                                 : strata::io::StagedFolder::Existing::refuse);

@@ -39,6 +39,7 @@
 #include <strata/ops/tensor_ops.hpp>
 #include <strata/io/file.hpp>
 #include <strata/io/safetensors.hpp>
+#include <strata/io/temp_file.hpp>
 
 #include "../world/human_motion.hpp"
 #include "../world/robot.hpp"
@@ -259,15 +260,12 @@ inline std::string serialize_episode(const Episode& e) {
   return strata::io::serialize_safetensors(entries, meta);
 }
 
+// Written crash-safely (strata/io/temp_file.hpp).
 inline void save_episode(const std::string& path, const Episode& e) {
-  const std::string bytes = serialize_episode(e);
-  const std::string tmp = path + ".tmp";
-  strata::io::write_file(tmp, bytes);
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::filesystem::remove(tmp, ec);
-    throw EpisodeError("save_episode: cannot rename '" + tmp + "' to '" + path + "'");
+  try {
+    strata::io::write_file_atomic(path, serialize_episode(e));
+  } catch (const strata::IoError& err) {
+    throw EpisodeError(std::string("save_episode: ") + err.what());
   }
 }
 

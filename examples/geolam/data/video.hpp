@@ -341,15 +341,19 @@ class VideoReader {
       ahead_.emplace_back(av_frame_clone(frame_.get()));
       if (!ahead_.back()) fail("video: out of memory probing '", path_, "'");
     }
-    double first = -1, last = -1;
-    int64_t n = 0;
+    double first = -1, last = -1;  // the first and last timestamps ahead, and the frames between them
+    int64_t first_index = -1, last_index = -1, index = 0;
     for (const auto& f : ahead_) {
       const double t = seconds_of(f.get());
-      if (t < 0) continue;
-      if (n++ == 0) first = t;
-      last = t;
+      if (t >= 0) {
+        if (first_index < 0) first = t, first_index = index;
+        last = t, last_index = index;
+      }
+      ++index;
     }
-    return n >= 2 && last > first ? static_cast<double>(n - 1) / (last - first) : 0.0;
+    return last_index > first_index && last > first
+               ? static_cast<double>(last_index - first_index) / (last - first)
+               : 0.0;
   }
   // The frame rate the decoded frames' timestamps give ((n - 1) / span), 0
   // before two frames with timestamps.

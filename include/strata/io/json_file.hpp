@@ -91,9 +91,11 @@ inline void write_json_file(const std::string& path, const nlohmann::json& doc) 
 /// invalid JSON or a value that is not an object.
 inline nlohmann::json read_json_file(const std::string& path) {
   const std::string text = read_file(path);
-  nlohmann::json j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
-  const bool marked = j.is_object() && j.contains(kJsonChecksumKey);
+  // The marker is looked for in the bytes, not the parsed document: a flip
+  // that breaks the syntax must still be reported as a checksum mismatch.
+  const bool marked = text.find("\"" + std::string(kJsonChecksumKey) + "\": \"") != std::string::npos;
   verify_json_digest(text, marked, path);  // first: a damaged file says so, whatever else it breaks
+  nlohmann::json j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
   check<IoError>(!j.is_discarded(), "'", path, "': not valid JSON");
   check<IoError>(j.is_object(), "'", path, "': expected a JSON object");
   check<IoError>(!marked || j[kJsonChecksumKey] == "crc32c", "'", path, "': unknown checksum ",

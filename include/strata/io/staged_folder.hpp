@@ -13,11 +13,20 @@
 ///     write_episodes(out.path());                              // everything goes under path()
 ///     out.commit();                                            // now data/train exists, whole
 ///
-/// With Existing::replace a non-empty target is swapped out at commit: it is
-/// renamed aside, the new folder renamed in, and the old one removed, so a
-/// crash in between leaves the old folder under a temp name that the next
-/// writer clears (and the target missing, never mixed).
+/// With Existing::replace a non-empty target is swapped out at commit: on
+/// Linux the two folders trade names in one atomic step (renameat2's
+/// RENAME_EXCHANGE) and the old one, now under the staged name, is removed, so
+/// a crash leaves the new folder in place and the old one for the next writer
+/// to clear. Where the file system cannot exchange, the old folder is renamed
+/// aside to `<target>.old-<host>-<pid>` first (a crash between the two renames
+/// leaves it there, never deleted) and removed after.
+///
+/// A target that is a symbolic link to a folder is resolved: the folder is
+/// staged beside the link's destination. A target on another file system than
+/// its parent (a mount point) is refused before any work: the final rename
+/// could not cross it.
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -48,9 +57,20 @@ class StagedFolder {
     check<IoError>(!target_.empty(), "StagedFolder: the target path is empty");
     while (!target_.empty() && !target_.has_filename()) target_ = target_.parent_path();  // "out/" names "out"
     std::error_code ec;
+    if (fs::is_symlink(fs::symlink_status(target_, ec))) {
+      const fs::path resolved = fs::canonical(target_, ec);
+      check<IoError>(!ec && fs::is_directory(resolved, ec), "'", target_.string(),
+                     "' is a symbolic link that does not lead to a folder");
+      target_ = resolved;
+    }
     const fs::file_status st = fs::symlink_status(target_, ec);
     if (fs::exists(st)) {
       check<IoError>(fs::is_directory(st), "'", target_.string(), "' exists and is not a folder");
+      struct stat own {}, up {};
+      const fs::path above = parent_of(target_);
+      check<IoError>(::stat(target_.c_str(), &own) != 0 || ::stat(above.c_str(), &up) != 0 || own.st_dev == up.st_dev,
+                     "'", target_.string(), "' is a mount point: a folder built beside it could not be renamed "
+                     "into it; give a folder inside it");
       check<IoError>(existing_ == Existing::replace || fs::is_empty(target_, ec), "'", target_.string(),
                      "' exists and is not empty (nothing was written; remove it, or replace it where the tool "
                      "offers that)");
@@ -100,9 +120,17 @@ class StagedFolder {
     fs::path aside;
     if (fs::exists(fs::symlink_status(target_, ec)) && !fs::is_empty(target_, ec)) {
       check<IoError>(existing_ == Existing::replace, "'", target_.string(),
-                     "' was created by someone else while this run wrote it; the new folder stays at '",
-                     staging_.string(), "'");
-      aside = temp_path_for(fs::path(target_.string() + ".old"));
+                     "' was filled by another writer while this run wrote it; nothing was replaced");
+#if defined(__linux__) && defined(RENAME_EXCHANGE)
+      if (::renameat2(AT_FDCWD, staging_.c_str(), AT_FDCWD, target_.c_str(), RENAME_EXCHANGE) == 0) {
+        committed_ = true;  // the old folder now has the staged name
+        detail::fsync_directory(parent);
+        fs::remove_all(staging_, ec);
+        return;
+      }
+#endif
+      aside = target_;
+      aside += ".old-" + temp_host_name() + "-" + std::to_string(::getpid());  // not a temp name: never cleared
       fs::remove_all(aside, ec);
       if (std::rename(target_.c_str(), aside.c_str()) != 0)
         detail::throw_errno("cannot move the previous folder aside", target_.string(), errno);

@@ -159,13 +159,27 @@ inline void check_checkpoint_space(const std::string& dir, uint64_t checkpoint_b
                  ": free some space or give another folder, before the run starts rather than at its first save");
 }
 
-/// The bytes free to an unprivileged writer on the file system holding `dir`
-/// (its nearest existing parent), or nullopt when that cannot be read.
+/// The bytes free to an unprivileged writer on the file system holding the
+/// folder `dir`, or nullopt when that cannot be read.
 inline std::optional<uint64_t> free_space_bytes(const std::string& dir) {
   std::error_code ec;
   const std::filesystem::space_info si = std::filesystem::space(dir, ec);
   if (ec || si.available == static_cast<std::uintmax_t>(-1)) return std::nullopt;
   return static_cast<uint64_t>(si.available);
+}
+
+/// The bytes of the tensors a checkpoint of `r` holds (model, optimizer state,
+/// EMA), counted without copying them.
+template <class T>
+uint64_t checkpoint_tensor_bytes(const Resumable<T>& r) {
+  uint64_t bytes = 0;
+  auto add = [&](const auto& named) {
+    for (const auto& [name, t] : named) bytes += static_cast<uint64_t>(t.numel()) * sizeof(T);
+  };
+  if (r.model) add(r.model->state_dict());
+  if (r.optimizer) add(r.optimizer->state_dict().tensors);
+  if (r.ema) add(r.ema->state_dict().first);
+  return bytes;
 }
 
 /// The resume decision for a checkpoint folder: the file to restore (none:
@@ -279,8 +293,7 @@ class TrainLoop {
     resume();
     const bool main = o_.rank.is_main();
     if (main && manager_ && step_ < o_.steps) {
-      uint64_t bytes = 0;
-      for (const io::TensorEntry& e : capture(state_).tensors) bytes += e.bytes.size();
+      const uint64_t bytes = checkpoint_tensor_bytes(state_);
       if (const auto free = free_space_bytes(manager_->dir())) check_checkpoint_space(manager_->dir(), bytes, *free);
     }
     LoopResult r;
