@@ -79,6 +79,18 @@ int main() {
   }
   x.zero_grad();
 
+  // ---- a hook sees a leaf's gradient once per pass, every path summed
+  {
+    std::vector<std::vector<double>> seen;
+    const int64_t id = x.register_post_accumulate_grad_hook([&](const Tensor<double>& leaf) {
+      seen.push_back(leaf.grad().to_vector());
+    });
+    sum(x * x + x * 3.0).backward();  // two paths reach x: d/dx = 2x + 3
+    expect(seen.size() == 1 && seen[0] == std::vector<double>{5, 7, 9}, "the hook runs once, with 2x + 3");
+    x.remove_post_accumulate_grad_hook(id);
+  }
+  x.zero_grad();
+
   // ---- a graph is freed by backward unless retain_graph is set
   {
     Tensor<double> l = sum(x * x);

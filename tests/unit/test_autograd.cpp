@@ -503,3 +503,35 @@ TEST(Autograd, RetainGradKeepsANonLeafsGradientAndOtherNonLeavesSayToAskForIt) {
   EXPECT_TRUE(leaf.retain_grad().is_leaf());
   EXPECT_NE(error_of([] { vec({1.0}).retain_grad(); }).find("does not require grad"), std::string::npos);
 }
+
+TEST(Autograd, PostAccumulateGradHookRunsOnceWithEveryPathSummed) {
+  TD w = vec({1.0, 2.0}).requires_grad_();
+  TD b = vec({0.5}).requires_grad_();
+  std::vector<std::vector<double>> seen;
+  const int64_t id = w.register_post_accumulate_grad_hook([&](const TD& leaf) { seen.push_back(leaf.grad().to_vector()); });
+  int b_calls = 0;
+  b.register_post_accumulate_grad_hook([&](const TD&) { ++b_calls; });
+  // w is read by three ops; the hook sees the sum, once: d/dw (sum(w*w) + sum(3w) + sum(w*b)) = 2w + 3 + b.
+  TD loss = strata::sum(w * w) + strata::sum(w * 3.0) + strata::sum(w * b);
+  loss.backward();
+  ASSERT_EQ(seen.size(), 1u);
+  EXPECT_DOUBLE_EQ(seen[0][0], 5.5);
+  EXPECT_DOUBLE_EQ(seen[0][1], 7.5);
+  EXPECT_EQ(b_calls, 1);
+  // A second pass accumulates into grad() and calls the hook again with the total.
+  (strata::sum(w * 3.0)).backward();
+  ASSERT_EQ(seen.size(), 2u);
+  EXPECT_DOUBLE_EQ(seen[1][0], 8.5);
+  // Removed, it is not called; a pass that does not reach the leaf calls nothing.
+  w.remove_post_accumulate_grad_hook(id);
+  (strata::sum(w * 3.0)).backward();
+  EXPECT_EQ(seen.size(), 2u);
+  (strata::sum(b * 2.0)).backward();
+  EXPECT_EQ(b_calls, 2);
+  // Only a leaf that requires grad accumulates a gradient.
+  TD y = w * 2.0;
+  EXPECT_NE(error_of([&] { y.register_post_accumulate_grad_hook([](const TD&) {}); }).find("only a leaf"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { vec({1.0}).register_post_accumulate_grad_hook([](const TD&) {}); }).find("only a leaf"),
+            std::string::npos);
+}

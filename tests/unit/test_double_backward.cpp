@@ -330,11 +330,9 @@ TEST(DoubleBackward, CreateGraphThroughNonDifferentiableCustomFunctionThrows) {
   EXPECT_NE(msg.find("cube"), std::string::npos) << msg;
   EXPECT_NE(msg.find("create_graph"), std::string::npos) << msg;
   EXPECT_NE(msg.find("double-backward"), std::string::npos) << msg;
-  // The mul path reached x before the error, with a graph that points back at x
-  // (PyTorch's parameter <-> .grad cycle under create_graph); drop it to break the cycle.
-  ASSERT_TRUE(x.grad().defined());
-  EXPECT_EQ(x.grad().to_vector(), (std::vector<double>{1, 8}));  // only d(c*x)/dx = c = x^3, no cube term
-  x.zero_grad();
+  // x's two paths meet in its one gradient sink, which runs after both: the
+  // error came first, so x holds no half-summed gradient.
+  EXPECT_FALSE(x.grad().defined());
   // Never a silent zero: gradgradcheck propagates the same error instead of comparing zeros.
   std::string msg2 = error_of([] {
     (void)strata::gradgradcheck([](const Inputs& in) { return strata::sum(cube(in[0], false)); },

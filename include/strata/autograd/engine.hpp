@@ -45,7 +45,9 @@ void store_grad(Tensor<T> t, const Tensor<T>& g, bool may_steal) {
 
 template <class T>
 Grads<T> AccumulateGrad<T>::apply(const Tensor<T>& g) {
-  detail::store_grad(Tensor<T>(leaf_), g, /*may_steal=*/true);
+  const Tensor<T> leaf(leaf_);
+  detail::store_grad(leaf, g, /*may_steal=*/true);
+  for (const auto& [id, hook] : leaf_->post_accumulate_grad_hooks) hook(leaf);
   return {};
 }
 
@@ -126,6 +128,24 @@ Tensor<T>& Tensor<T>::retain_grad() {
     grad_fn()->retained_output = impl_ptr();
   }
   return *this;
+}
+
+template <class T>
+int64_t Tensor<T>::register_post_accumulate_grad_hook(std::function<void(const Tensor&)> hook) {
+  static_assert(is_differentiable_v<T>, "register_post_accumulate_grad_hook: autograd needs a float or double tensor");
+  check(is_leaf() && requires_grad(), "register_post_accumulate_grad_hook: only a leaf that requires grad "
+                                      "accumulates a gradient");
+  check(static_cast<bool>(hook), "register_post_accumulate_grad_hook: the hook is empty");
+  auto& hooks = impl().post_accumulate_grad_hooks;
+  const int64_t id = hooks.empty() ? 0 : hooks.back().first + 1;
+  hooks.emplace_back(id, std::move(hook));
+  return id;
+}
+
+template <class T>
+void Tensor<T>::remove_post_accumulate_grad_hook(int64_t id) {
+  auto& hooks = impl().post_accumulate_grad_hooks;
+  std::erase_if(hooks, [id](const auto& h) { return h.first == id; });
 }
 
 template <class T>

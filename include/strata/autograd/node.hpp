@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -139,7 +140,16 @@ template <class T>
 std::shared_ptr<Node<T>> edge_of(const Tensor<T>& t) {
   if (!t.defined() || !t.requires_grad()) return nullptr;
   if (t.grad_fn()) return t.grad_fn();
-  return std::make_shared<AccumulateGrad<T>>(t.impl_ptr());
+  // One sink per leaf while a graph holds it (as PyTorch's grad_accumulator):
+  // the engine then sums every path's gradient before the leaf sees it, and
+  // its post-accumulate hooks run once per pass. Ops recorded on several
+  // threads may reach the same leaf at once.
+  static std::mutex m;
+  std::lock_guard<std::mutex> lock(m);
+  if (std::shared_ptr<Node<T>> sink = t.impl().grad_accumulator.lock()) return sink;
+  std::shared_ptr<Node<T>> sink = std::make_shared<AccumulateGrad<T>>(t.impl_ptr());
+  t.impl().grad_accumulator = sink;
+  return sink;
 }
 }  // namespace detail
 

@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <cstring>
+#include <functional>
 #include <initializer_list>
 #include <memory>
 #include <string>
@@ -56,6 +57,13 @@ struct TensorImpl {
   std::shared_ptr<TensorImpl<T>> grad;
   /// The node of the op that computed this tensor, null for a leaf.
   std::shared_ptr<autograd::Node<T>> grad_fn;
+  /// A leaf's gradient sink, shared by every recorded op that reads the leaf,
+  /// so that a backward pass delivers the leaf one summed gradient; weak, so
+  /// it lives as long as a graph that uses it.
+  std::weak_ptr<autograd::Node<T>> grad_accumulator;
+  /// Called, in registration order, each time a backward pass has added this
+  /// leaf's gradient to `grad` (Tensor::register_post_accumulate_grad_hook).
+  std::vector<std::pair<int64_t, std::function<void(const Tensor<T>&)>>> post_accumulate_grad_hooks;
 };
 
 /// An n-dimensional array of T: a handle to a strided view of ref-counted storage, plus the autograd fields.
@@ -296,6 +304,13 @@ class Tensor {
   void set_grad(const Tensor& g) { impl().grad = g.impl_; }
   /// Drops the stored gradient: grad() is undefined until the next backward pass.
   void zero_grad() { impl().grad.reset(); }  // like PyTorch's set_to_none=True
+  /// Calls `hook(leaf)` each time a backward pass has finished adding this
+  /// leaf's gradient to grad(): once per pass, with every path's contribution
+  /// summed (PyTorch's register_post_accumulate_grad_hook). Returns an id for
+  /// remove_post_accumulate_grad_hook. Defined in autograd/engine.hpp.
+  int64_t register_post_accumulate_grad_hook(std::function<void(const Tensor&)> hook);
+  /// Removes a hook by the id its registration returned (an unknown id is ignored).
+  void remove_post_accumulate_grad_hook(int64_t id);
   /// Backward from a scalar (seed 1) or with an explicit seed gradient of this shape.
   void backward(autograd::BackwardOptions opt = {}) const;
   /// Backward with `seed` as the gradient of this tensor.
