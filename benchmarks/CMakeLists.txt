@@ -36,6 +36,14 @@ foreach(_src IN LISTS _strata_bench_sources)
     else()
       message(STATUS "strata: ${_name}: skipped, LibTorch not found (install libtorch-dev)")
     endif()
+  elseif(_name MATCHES "^mpi_")
+    # Run under mpirun (the file says how), so not in the manifest scripts/bench runs.
+    if(TARGET strata::mpi)
+      add_executable(${_name} "${_src}")
+      strata_target_options(${_name})
+      target_link_libraries(${_name} PRIVATE strata::mpi)
+      set_target_properties(${_name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/benchmarks")
+    endif()
   elseif(_name MATCHES "^geolam_")
     # The GeoLAM data-side benchmarks (world, teacher, tokenizer, video).
     # One named like an example program (geolam_tokenizer) gets a _bench suffix.

@@ -79,3 +79,16 @@ foreach(_topic IN LISTS _topics)
   add_test(NAME guide.${_topic} COMMAND strata_guide ${_topic})
   set_tests_properties(guide.${_topic} PROPERTIES LABELS docs ENVIRONMENT OMP_WAIT_POLICY=PASSIVE)
 endforeach()
+
+# The data-parallel page's program runs under mpirun with 2 ranks, where MPI is
+# found (its own executable: the others need no MPI).
+if(TARGET strata::mpi)
+  add_executable(strata_guide_data_parallel "${CMAKE_CURRENT_SOURCE_DIR}/examples/mpi/data_parallel.cpp")
+  strata_target_options(strata_guide_data_parallel)
+  target_link_libraries(strata_guide_data_parallel PRIVATE strata::mpi strata::io)
+  add_test(NAME guide.data_parallel
+           COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS}
+                   $<TARGET_FILE:strata_guide_data_parallel> ${MPIEXEC_POSTFLAGS})
+  set_tests_properties(guide.data_parallel PROPERTIES LABELS "docs;distributed" PROCESSORS 2 TIMEOUT 120
+    ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMP_NUM_THREADS=1;OMP_WAIT_POLICY=PASSIVE")
+endif()

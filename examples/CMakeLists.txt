@@ -40,3 +40,16 @@ if(STRATA_BUILD_TESTS AND TARGET geolam_data AND TARGET geolam_teacher AND TARGE
                    "${CMAKE_CURRENT_BINARY_DIR}/kill_data_tools" 12)
   set_tests_properties(data_tools_survive_kill PROPERTIES LABELS integration)
 endif()
+
+# geolam_lam train under mpirun, 2 ranks: a killed job resumes to the bytes of
+# an uninterrupted one (where MPI is found; it takes both cores).
+if(STRATA_BUILD_TESTS AND TARGET geolam::mpi AND TARGET geolam_data AND TARGET geolam_pretrain_gfm
+   AND TARGET geolam_lam)
+  add_test(NAME lam_two_ranks_resume_bitwise
+           COMMAND bash "${PROJECT_SOURCE_DIR}/tests/distributed/lam_two_ranks.sh" $<TARGET_FILE:geolam_data>
+                   $<TARGET_FILE:geolam_pretrain_gfm> $<TARGET_FILE:geolam_lam> ${MPIEXEC_EXECUTABLE}
+                   "${CMAKE_CURRENT_BINARY_DIR}/lam_two_ranks")
+  set_tests_properties(lam_two_ranks_resume_bitwise PROPERTIES LABELS "integration;distributed" PROCESSORS 2
+    TIMEOUT 300
+    ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMP_NUM_THREADS=1;OMP_WAIT_POLICY=PASSIVE")
+endif()

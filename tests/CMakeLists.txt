@@ -217,6 +217,39 @@ foreach(_entry IN LISTS STRATA_TESTS)
   strata_add_test(${_name} LABELS ${_labels} SOURCES ${_sources} LIBRARIES ${_libs})
 endforeach()
 
+# ---------------------------------------------------------------- data parallel (MPI)
+# strata::distributed under mpirun with 2 ranks, where MPI is found. Its own
+# main (each rank runs every test; one rank's failure fails all), so one ctest
+# test; it takes both cores, so ctest runs nothing beside it. Label
+# `distributed`, not `unit`: the sanitizer pass would report Open MPI's own
+# allocations as leaks.
+if(TARGET strata::mpi)
+  add_executable(test_data_parallel distributed/test_data_parallel.cpp)
+  if(STRATA_TEST_OPT_FLAGS)
+    target_compile_options(test_data_parallel PRIVATE ${STRATA_TEST_OPT_FLAGS})
+  endif()
+  strata_target_options(test_data_parallel)
+  target_link_libraries(test_data_parallel PRIVATE strata::mpi GTest::gtest)
+  add_test(NAME data_parallel_2_ranks
+           COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS}
+                   $<TARGET_FILE:test_data_parallel> ${MPIEXEC_POSTFLAGS})
+  set_tests_properties(data_parallel_2_ranks PROPERTIES
+    LABELS distributed PROCESSORS 2 TIMEOUT 300
+    ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMP_NUM_THREADS=1;OMP_WAIT_POLICY=PASSIVE")
+  # A rank that throws ends the whole job within seconds, naming itself.
+  add_executable(test_rank_failure distributed/rank_failure.cpp)
+  strata_target_options(test_rank_failure)
+  target_link_libraries(test_rank_failure PRIVATE strata::mpi)
+  add_test(NAME data_parallel_rank_failure_ends_every_rank
+           COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS}
+                   $<TARGET_FILE:test_rank_failure> ${MPIEXEC_POSTFLAGS})
+  set_tests_properties(data_parallel_rank_failure_ends_every_rank PROPERTIES
+    LABELS distributed PROCESSORS 2 TIMEOUT 20 PASS_REGULAR_EXPRESSION "rank 1 of 2: boom at step 3"
+    ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMP_NUM_THREADS=1")
+else()
+  message(STATUS "strata: data_parallel_2_ranks: skipped, MPI not found (libopenmpi-dev)")
+endif()
+
 get_property(_strata_used GLOBAL PROPERTY STRATA_TEST_SOURCES)
 foreach(_src IN LISTS _strata_unit_sources)
   if(NOT _src IN_LIST _strata_used)
@@ -315,6 +348,7 @@ file(GLOB_RECURSE _strata_public_headers CONFIGURE_DEPENDS RELATIVE "${PROJECT_S
 set(_strata_header_tus "")
 set(_strata_header_tus_sparse "")
 set(_strata_header_tus_nlopt "")
+set(_strata_header_tus_mpi "")
 foreach(_h IN LISTS _strata_public_headers)
   string(MAKE_C_IDENTIFIER "${_h}" _id)
   set(_tu "${CMAKE_CURRENT_BINARY_DIR}/headers/${_id}.cpp")
@@ -331,8 +365,8 @@ foreach(_h IN LISTS _strata_public_headers)
     list(APPEND _strata_header_tus_sparse "${_tu}")
   elseif(_h STREQUAL "strata/optim/nlopt.hpp")
     list(APPEND _strata_header_tus_nlopt "${_tu}")
-  elseif(_h MATCHES "^strata/distributed/")
-    # strata::mpi: checked by its own tests where MPI is found
+  elseif(_h MATCHES "^strata/distributed")
+    list(APPEND _strata_header_tus_mpi "${_tu}")
   else()
     list(APPEND _strata_header_tus "${_tu}")
   endif()
@@ -348,6 +382,11 @@ if(TARGET strata::nlopt AND _strata_header_tus_nlopt)
   add_library(strata_header_check_nlopt OBJECT ${_strata_header_tus_nlopt})
   strata_target_options(strata_header_check_nlopt)
   target_link_libraries(strata_header_check_nlopt PRIVATE strata::nlopt)
+endif()
+if(TARGET strata::mpi AND _strata_header_tus_mpi)
+  add_library(strata_header_check_mpi OBJECT ${_strata_header_tus_mpi})
+  strata_target_options(strata_header_check_mpi)
+  target_link_libraries(strata_header_check_mpi PRIVATE strata::mpi)
 endif()
 
 # ---------------------------------------------------------------- the layer order

@@ -3,6 +3,7 @@
 #                   sparse layer when SuiteSparse was found (GEOLAM_HAVE_SPARSE=1)
 #   geolam::video   FFmpeg's libavformat/libavcodec/libswscale/libavutil, found
 #                   through pkg-config (GEOLAM_HAVE_VIDEO=1); absent if FFmpeg is
+#   geolam::mpi     strata::mpi, for the trainers under mpirun (GEOLAM_HAVE_MPI=1); absent without MPI
 #   CLI11::CLI11    the command-line parser of the example programs
 # Included by the top-level CMakeLists.txt before tests/ and examples/.
 include_guard(GLOBAL)
@@ -16,6 +17,15 @@ if(TARGET strata::sparse)
   target_compile_definitions(geolam_common INTERFACE GEOLAM_HAVE_SPARSE=1)
 else()
   message(STATUS "geolam: SuiteSparse not found; the tokenizer needs it (libsuitesparse-dev)")
+endif()
+
+# geolam::mpi: the trainers run as ranks of a data-parallel job under mpirun
+# (strata::mpi, where MPI was found; GEOLAM_HAVE_MPI=1).
+if(TARGET strata::mpi)
+  add_library(geolam_mpi INTERFACE)
+  add_library(geolam::mpi ALIAS geolam_mpi)
+  target_link_libraries(geolam_mpi INTERFACE geolam_common strata::mpi)
+  target_compile_definitions(geolam_mpi INTERFACE GEOLAM_HAVE_MPI=1)
 endif()
 
 find_package(PkgConfig QUIET)

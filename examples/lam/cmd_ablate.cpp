@@ -16,6 +16,9 @@
 //   qualitative.png          I^t | pixel-only Î | full Î | I^{t+k} (first seed's checkpoints)
 // Resumable: a unit with probe.json is skipped; a unit with a run folder
 // continues its training from the newest checkpoint (--resume auto).
+// Under mpirun -np N the units are dealt out to the ranks in table order
+// (unit k to rank k mod N), each trained and probed on its rank alone; rank
+// 0 then writes the tables from every unit's probe.json.
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
@@ -33,6 +36,7 @@
 #include <strata/io/json_file.hpp>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/cli/mpi_launch.hpp"
 #include "geolam/data/dataset.hpp"
 #include "geolam/lam/lam_export.hpp"
 #include "geolam/lam/lam_trainer.hpp"
@@ -123,7 +127,8 @@ std::string newest_checkpoint(const std::string& run) {
 
 class Ablation {
  public:
-  explicit Ablation(const AblateArgs& a) : a_(a), probe_set_(a.probe_data) {
+  explicit Ablation(const AblateArgs& a, strata::train::Ranks<float> ranks = {})
+      : a_(a), ranks_(ranks), probe_set_(a.probe_data) {
     base_ = geolam::lam_train_preset(a.train.preset);
     const int64_t steps = base_.steps, batch = base_.batch;
     const double lr = base_.lr;
@@ -160,6 +165,15 @@ class Ablation {
 
   void run() {
     const auto start = std::chrono::steady_clock::now();
+    if (ranks_.size() > 1) {  // this rank's share of the units; the tables come after, from their files
+      const strata::train::RunRank me = ranks_.rank();
+      int64_t k = 0;
+      for (const RowSpec& spec : specs_)
+        for (int64_t i = 0; i < a_.seeds_of(spec); ++i, ++k)
+          if (k % me.size == me.rank) (void)unit(spec, a_.flags.first_seed + static_cast<uint64_t>(i));
+      ranks_.barrier();
+      if (!me.is_main()) return;
+    }
     results_.clear();
     bool projected = false;
     for (const RowSpec& spec : specs_) {
@@ -337,6 +351,7 @@ class Ablation {
   }
 
   const AblateArgs& a_;
+  strata::train::Ranks<float> ranks_;
   geolam::LamTrainOptions base_;
   geolam::Dataset probe_set_;
   geolam::ProbeDataOptions data_opt_;
@@ -397,8 +412,11 @@ const geolam::cli::RegisterCommand register_ablate{30, [](CLI::App& app) {
                   "Seeds of the three feature-reconstruction rows (default: --seeds); no paired comparison reads them")
       ->check(at_least(1));
   sub->callback([args] {
-    Ablation ablation(*args);
-    ablation.run();
+    geolam::cli::MpiLaunch mpi;  // under mpirun: the units spread over the ranks
+    mpi.run([&] {
+      Ablation ablation(*args, {.parallel = mpi.parallel()});
+      ablation.run();
+    });
   });
 }};
 

@@ -5,6 +5,7 @@
 //   geolam_lam train --data data/train --tokens data/train/tokens --gfm runs/gfm_tiny.safetensors --out runs/lam_tiny
 //   geolam_lam train --data data/videos --gfm runs/gfm_tiny.safetensors --out runs/lam_video   # no teacher: L_pixel only
 //   geolam_lam train ... --out runs/lam_tiny --resume auto     # continue a stopped run
+//   mpirun -np 2 --bind-to core geolam_lam train ... --threads 1 # data-parallel over 2 ranks
 #include <CLI/CLI.hpp>
 
 #include <cstdint>
@@ -15,6 +16,7 @@
 
 #include "geolam/cli/cli_checks.hpp"
 #include "geolam/cli/commands.hpp"
+#include "geolam/cli/mpi_launch.hpp"
 #include "geolam/lam/lam_trainer.hpp"
 
 namespace {
@@ -24,7 +26,7 @@ struct TrainArgs {
   std::string objective = "full";
   std::optional<int64_t> steps, batch;
   std::optional<double> lr;
-  bool no_progress = false, untrained = false;
+  bool no_progress = false, untrained = false, fixed_global_batch = false;
 };
 
 void run_train(const TrainArgs& a) {
@@ -41,7 +43,10 @@ void run_train(const TrainArgs& a) {
   o.objective = geolam::parse_objective(a.objective);
   o.progress = !a.no_progress;
   o.train = !a.untrained;
-  geolam::LamTrainResult r = geolam::train_lam(o);
+  geolam::cli::MpiLaunch mpi;  // under mpirun: one rank of a data-parallel job
+  o.ranks = {.parallel = mpi.parallel(), .fixed_global_batch = a.fixed_global_batch};
+  geolam::LamTrainResult r;
+  mpi.run([&] { r = geolam::train_lam(o); });
   if (r.stopped) throw CLI::RuntimeError(128 + r.signal);
 }
 
@@ -143,6 +148,9 @@ const geolam::cli::RegisterCommand register_train{10, [](CLI::App& app) {
   sub->add_option("--log-every", o.log_every, "Progress line every N steps when stderr is not a terminal")
       ->check(at_least(1))
       ->capture_default_str();
+  sub->add_flag("--fixed-global-batch", args->fixed_global_batch,
+                "Under mpirun -np N: --batch is the global batch, each rank drawing batch / N clips (by default each "
+                "rank draws --batch clips, so the global batch is N x --batch)");
   sub->add_flag("--no-progress", args->no_progress, "No progress bar");
   sub->add_flag("--untrained", args->untrained,
                 "Do not train: save the random initialization as checkpoint and encoder (the ablation's random-IDM "

@@ -5,6 +5,7 @@
 //
 //   geolam_pretrain_gfm --preset tiny --out runs/gfm_tiny.safetensors --metrics runs/gfm_tiny.jsonl
 //   geolam_pretrain_gfm --preset small --out runs/gfm_small.safetensors --data data/train
+//   mpirun -np 2 --bind-to core geolam_pretrain_gfm --preset small --threads 1 --out ...   # 2 ranks
 //
 // A run is a function of its flags: frames are drawn from --seed and the
 // sample index, so the same command gives the same weights for any --threads,
@@ -15,6 +16,7 @@
 #include <iostream>
 
 #include "geolam/cli/cli_checks.hpp"
+#include "geolam/cli/mpi_launch.hpp"
 #include "geolam/gfm/gfm_trainer.hpp"
 
 namespace {
@@ -73,13 +75,19 @@ int main(int argc, char** argv) {
   app.add_option("--log-every", a.log_every, "Progress line every N steps when stderr is not a terminal")
       ->check(at_least(1))
       ->capture_default_str();
+  app.add_flag("--fixed-global-batch", a.ranks.fixed_global_batch,
+               "Under mpirun -np N: --batch is the global batch, each rank drawing batch / N frames (by default each "
+               "rank draws --batch frames, so the global batch is N x --batch)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   }
   try {
-    const geolam::GfmRunResult r = geolam::train_gfm(a);
+    geolam::cli::MpiLaunch mpi;  // under mpirun: one rank of a data-parallel job
+    a.ranks.parallel = mpi.parallel();
+    geolam::GfmRunResult r;
+    mpi.run([&] { r = geolam::train_gfm(a); });
     return r.stopped ? 128 + r.signal : 0;
   } catch (const std::exception& e) {
     std::cerr << kProgram << ": error: " << e.what() << "\n";

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/cli/mpi_launch.hpp"
 #include "geolam/wam/frame_autoencoder_io.hpp"
 #include "geolam/wam/wam_compare.hpp"
 #include "train_flags.hpp"
@@ -41,7 +42,11 @@ void run_compare_cmd(CompareArgs a) {
     const int size = static_cast<int>(geolam::load_frame_autoencoder(o.ev)->config().image_size);
     o.frames.width = o.frames.height = size;  // the policies see frames of E_v's size
   }
-  const geolam::CompareResult r = geolam::run_compare(o);
+  geolam::cli::MpiLaunch mpi;  // under mpirun: the units spread over the ranks
+  o.ranks = {.parallel = mpi.parallel()};
+  geolam::CompareResult r;
+  mpi.run([&] { r = geolam::run_compare(o); });
+  if (!o.ranks.rank().is_main()) return;
   std::cout << r.markdown;
   if (r.stopped) throw CLI::RuntimeError(128 + r.signal);
 }

@@ -6,6 +6,7 @@
 //
 //   geolam_wam prior --cache runs/cache.safetensors --out runs/prior.safetensors
 //   geolam_wam prior --cache runs/cache.safetensors --out runs/prior_small.safetensors --preset small
+//   mpirun -np 2 --bind-to core geolam_wam prior ... --threads 1   # 2 ranks, the same --batch split over them
 #include <CLI/CLI.hpp>
 
 #include <cmath>
@@ -15,6 +16,7 @@
 #include <string>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/cli/mpi_launch.hpp"
 #include "geolam/common/output_path.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/video_prior.hpp"
@@ -35,12 +37,21 @@ void run_prior(PriorArgs a) {
   a.run.apply();
   const geolam::WamConfig cfg = geolam::cli::wam_config_from(a.preset, a.config);
   a.o.steps = a.steps.value_or(geolam::video_prior_preset_steps(a.preset));
+  geolam::cli::MpiLaunch mpi;  // under mpirun: one rank of a data-parallel job
+  const strata::train::Ranks<float> ranks{.parallel = mpi.parallel()};
+  std::ostream& say = ranks.rank().is_main() ? std::cerr : strata::train::nowhere();
   const geolam::FeatureCache cache = geolam::FeatureCache::load(a.cache);
-  std::cerr << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
+  say << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
             << cfg.video_depth << "), " << a.o.steps << " steps of " << a.o.batch << " clips, "
-            << strata::get_num_threads() << " threads; cache " << cache.hash() << "\n";
-  const geolam::VideoPriorResult r =
-      geolam::train_video_prior(cache, cfg, a.o, a.out, {}, a.run.loop(std::string(kWamProgram) + " prior", "prior"));
+            << strata::get_num_threads() << " threads" << (ranks.size() > 1 ? " per rank, " + std::to_string(ranks.size()) + " ranks" : std::string())
+            << "; cache " << cache.hash() << "\n";
+  geolam::VideoPriorResult r;
+  mpi.run([&] {
+    r = geolam::train_video_prior(cache, cfg, a.o, a.out, {},
+                                  a.run.loop(std::string(kWamProgram) + " prior", "prior"), ranks);
+  });
+  if (!ranks.rank().is_main()) return;
+  if (const std::string cost = ranks.summary(); !cost.empty()) say << kWamProgram << " prior: " << cost << "\n";
   std::cout << "video prior: " << r.steps << " steps in " << r.seconds << " s, L_vid " << r.loss_head
             << " (first steps) -> " << r.loss_tail << " (last steps); saved '" << r.path << "'\n";
 }

@@ -8,12 +8,14 @@
 //   geolam_wam train ... --out runs/fast_wam --baseline          # row 2: no latent tokens at all
 //   geolam_wam train ... --out runs/wam_pixel --lam pixel        # row 3: Z* of the pixel-only LAM
 //   geolam_wam train ... --out runs/wam_tiny --resume auto       # continue a stopped run
+//   mpirun -np 2 --bind-to core geolam_wam train ... --threads 1 # data-parallel over 2 ranks
 #include <CLI/CLI.hpp>
 
 #include <memory>
 #include <string>
 
 #include "geolam/cli/commands.hpp"
+#include "geolam/cli/mpi_launch.hpp"
 #include "geolam/wam/wam_trainer.hpp"
 #include "train_flags.hpp"
 
@@ -21,7 +23,7 @@ namespace {
 
 struct TrainArgs {
   geolam::WamTrainOptions o;
-  bool baseline = false;
+  bool baseline = false, fixed_global_batch = false;
   geolam::cli::RunFlags run;
 };
 
@@ -29,8 +31,11 @@ void run_train(TrainArgs a) {
   geolam::WamTrainOptions& o = a.o;
   if (a.baseline) o.latent = false;
   geolam::cli::apply_run_flags(a.run, o);
+  geolam::cli::MpiLaunch mpi;  // under mpirun: one rank of a data-parallel job
+  o.ranks = {.parallel = mpi.parallel(), .fixed_global_batch = a.fixed_global_batch};
   // train_wam prints the run's summary (losses, held-out evaluation, files) itself.
-  const geolam::WamTrainResult r = geolam::train_wam(o);
+  geolam::WamTrainResult r;
+  mpi.run([&] { r = geolam::train_wam(o); });
   if (r.stopped) throw CLI::RuntimeError(128 + r.signal);
 }
 
@@ -72,6 +77,9 @@ const geolam::cli::RegisterCommand register_train{40, [](CLI::App& app) {
                   "checkpoint of the run folder that opens, naming any it skips; fresh if there is none), or a "
                   "checkpoint path")
       ->capture_default_str();
+  sub->add_flag("--fixed-global-batch", args->fixed_global_batch,
+                "Under mpirun -np N: --batch is the global batch, each rank drawing batch / N clips (by default each "
+                "rank draws --batch clips, so the global batch is N x --batch)");
   args->run.add_to(sub);
   sub->callback([args] { run_train(*args); });
 }};

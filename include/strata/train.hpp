@@ -7,6 +7,7 @@
 #include "train/image.hpp"
 #include "train/loader.hpp"
 #include "train/loop.hpp"
+#include "train/parallel.hpp"
 #include "train/metrics.hpp"
 #include "train/plot.hpp"
 #include "train/progress.hpp"

@@ -37,5 +37,6 @@ class Checks {
 // target exists). Each returns the number of failed checks.
 int run_sparse();
 int run_nlopt();
+int run_mpi();
 
 }  // namespace consumer

@@ -1,6 +1,6 @@
 // The consumer: a program outside strata that uses it as a user would. It
 // includes every public header (those of the optional components in
-// sparse.cpp and nlopt.cpp), uses a bit of each area, checks the results and
+// sparse.cpp, nlopt.cpp and mpi.cpp), uses a bit of each area, checks the results and
 // exits non-zero if any check fails. CMakeLists.txt builds it with -Wall
 // -Wextra -Wpedantic -Wshadow -Werror, so a warning from a strata header fails
 // the build, and fails configure if a public header is missing from the lists
@@ -85,6 +85,7 @@
 #include <strata/train/loader.hpp>
 #include <strata/train/loop.hpp>
 #include <strata/train/metrics.hpp>
+#include <strata/train/parallel.hpp>
 #include <strata/train/plot.hpp>
 #include <strata/train/progress.hpp>
 #include <strata/train/resume.hpp>
@@ -385,6 +386,9 @@ int main() {
 #endif
 #ifdef CONSUMER_HAVE_NLOPT
     failed += consumer::run_nlopt();
+#endif
+#ifdef CONSUMER_HAVE_MPI
+    failed += consumer::run_mpi();
 #endif
   } catch (const std::exception& e) {
     std::printf("consumer: FAILED: %s\n", e.what());

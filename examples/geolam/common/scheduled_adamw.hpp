@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <strata/strata.hpp>
+#include <strata/train/parallel.hpp>
 
 namespace geolam {
 
@@ -34,11 +35,12 @@ class ScheduledAdamW {
   ScheduledAdamW(const ScheduledAdamW&) = delete;  // the scheduler points at the optimizer
   ScheduledAdamW& operator=(const ScheduledAdamW&) = delete;
 
-  // Backpropagates `loss` (a scalar), clips, and steps the optimizer and the schedule.
-  Update step(const strata::Tensor<float>& loss) {
+  // Backpropagates `loss` (a scalar; on several ranks, the gradients are
+  // averaged over them), clips, and steps the optimizer and the schedule.
+  Update step(const strata::Tensor<float>& loss, const strata::train::Ranks<float>& ranks = {}) {
     const double lr = optimizer_.param_groups()[0].lr;
     optimizer_.zero_grad();
-    loss.backward();
+    ranks.backward(loss);
     const double norm = clip_ > 0 ? strata::optim::clip_grad_norm_(params_, clip_) : 0.0;
     optimizer_.step();
     scheduler_.step();

@@ -59,6 +59,9 @@ struct GfmRunOptions {
   int64_t eval_every = 0;
   int64_t prefetch = 2;
   int64_t log_every = 25;
+  // Alone, or one rank of a data-parallel job (strata/train/parallel.hpp):
+  // each rank draws the batch, or batch / ranks with ranks.fixed_global_batch.
+  strata::train::Ranks<float> ranks;
 };
 
 namespace gfm_trainer_detail {
@@ -86,7 +89,12 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
   model_cfg.validate();
   train.validate();
   if (a.threads > 0) strata::set_num_threads(a.threads);
-  const nlohmann::json run_config = {{"model", model_cfg}, {"train", train}};
+  a.ranks.check(train.batch);
+  const int64_t batch = a.ranks.per_rank(train.batch), global_batch = a.ranks.global(train.batch);
+  const strata::train::RunRank rank = a.ranks.rank();
+  std::ostream& say = rank.is_main() ? std::cerr : strata::train::nowhere();
+  nlohmann::json run_config = {{"model", model_cfg}, {"train", train}};
+  if (rank.size > 1) run_config["world_size"] = rank.size;  // a resume on another number of ranks draws other frames
 
   check_output_file(a.out, "--out");
   if (!a.preview.empty()) check_output_file(a.preview, "--preview");
@@ -107,24 +115,27 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
   if (a.data.empty()) {
     world = std::make_unique<geolam::WorldFrames>(size, train.seed, train.human_fraction, train.robot_fraction);
     make_batch = [w = world.get()](const std::vector<int64_t>& idx) { return w->batch(idx); };
-    sampler.emplace(train.steps * train.batch, strata::train::LoaderOptions{.batch_size = train.batch, .shuffle = false});
+    sampler.emplace(train.steps * global_batch,
+                    strata::train::LoaderOptions{.batch_size = batch, .shuffle = false, .rank = rank.rank,
+                                                 .world_size = rank.size});
     eval_batch = eval_world.batch(eval_idx);
-    std::cerr << kProgram << ": rendering frames on the fly (" << train.human_fraction * 100 << "% human clips, "
+    say << kProgram << ": rendering frames on the fly (" << train.human_fraction * 100 << "% human clips, "
               << train.robot_fraction * 100 << "% robot demos, the rest tabletop scenes), " << size << "x" << size
               << "\n";
   } else {
     dataset = std::make_unique<geolam::DatasetFrames>(a.data, size);
     const auto& s = dataset->summary();
-    std::cerr << kProgram << ": dataset '" << a.data << "': " << s.episodes << " episodes, " << s.frames
+    say << kProgram << ": dataset '" << a.data << "': " << s.episodes << " episodes, " << s.frames
               << " frames; geometry regenerated for " << s.with_geometry << " episodes\n";
-    for (std::size_t i = 0; i < s.notes.size() && i < 5; ++i) std::cerr << "  " << s.notes[i] << "\n";
-    if (s.notes.size() > 5) std::cerr << "  (" << s.notes.size() - 5 << " more without geometry)\n";
-    if (dataset->size() < train.batch)
+    for (std::size_t i = 0; i < s.notes.size() && i < 5; ++i) say << "  " << s.notes[i] << "\n";
+    if (s.notes.size() > 5) say << "  (" << s.notes.size() - 5 << " more without geometry)\n";
+    if (dataset->size() < global_batch)
       throw std::runtime_error("--data '" + a.data + "' has " + std::to_string(dataset->size()) +
-                               " frames, fewer than one batch of " + std::to_string(train.batch));
+                               " frames, fewer than one batch of " + std::to_string(global_batch));
     make_batch = [d = dataset.get()](const std::vector<int64_t>& idx) { return d->batch(idx); };
     sampler.emplace(dataset->size(), strata::train::LoaderOptions{
-                                         .batch_size = train.batch, .shuffle = true, .drop_last = true, .seed = train.seed});
+                                         .batch_size = batch, .shuffle = true, .drop_last = true, .seed = train.seed,
+                                         .rank = rank.rank, .world_size = rank.size});
     std::vector<int64_t> first(static_cast<std::size_t>(std::min<int64_t>(kEvalFrames, dataset->size())));
     for (std::size_t i = 0; i < first.size(); ++i) first[i] = static_cast<int64_t>(i);
     eval_batch = dataset->batch(first);
@@ -133,10 +144,11 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
   // ---- model, optimizer, and the loop (strata::train::TrainLoop: resume, stop, checkpoints, metrics, progress)
   strata::Generator init(train.seed);
   geolam::GeometricModel<float> model(model_cfg, init);
-  geolam::GfmPretrainer trainer(model, train);
+  a.ranks.replicate(model);  // rank 0's initialization on every rank
+  geolam::GfmPretrainer trainer(model, train, a.ranks);
   strata::train::Resumable<float> state{
       .model = &model, .optimizer = &trainer.optimizer(), .scheduler = &trainer.scheduler()};
-  strata::train::TrainLoop<float> loop({.name = kProgram,
+  strata::train::LoopOptions loop_options{.name = kProgram,
                                         .label = "gfm",
                                         .steps = train.steps,
                                         .checkpoint_dir = ckpt_dir,
@@ -149,14 +161,16 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
                                                       ? std::string()
                                                       : std::filesystem::path(a.metrics).replace_extension(".png").string(),
                                         .curve_keys = {"loss", "depth_l1", "normal_cos", "rgb_mse"},
-                                        .log_every = a.log_every},
-                                       state, run_config);
+                                        .log_every = a.log_every};
+  strata::train::use_ranks(loop_options, a.ranks.parallel);
+  strata::train::TrainLoop<float> loop(loop_options, state, run_config);
   strata::train::Prefetcher<GfmBatch> loader(*sampler, make_batch, a.prefetch);
   strata::train::bind_loader(loop, loader);
   loop.resume();
-  std::cerr << kProgram << ": preset " << a.preset << ", " << model.num_parameters() << " parameters, "
-            << train.steps << " steps of " << train.batch << " frames, " << strata::get_num_threads()
-            << " threads\n";
+  say << kProgram << ": preset " << a.preset << ", " << model.num_parameters() << " parameters, "
+            << train.steps << " steps of " << global_batch << " frames, " << strata::get_num_threads()
+            << " threads" << (rank.size > 1 ? " per rank, " + std::to_string(rank.size) + " ranks" : std::string())
+            << "\n";
 
   std::vector<geolam::GfmLosses<float>> evals;  // at the start, every --eval-every steps, at the end
   auto evaluate = [&](int64_t) -> strata::train::MetricRow {
@@ -187,24 +201,26 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
                             {"gfm_train", nlohmann::json(train).dump()},
                             {"steps", std::to_string(step)},
                             {"data", a.data.empty() ? "world" : a.data}};
-  geolam::save_geometric_model(a.out, model, meta);
+  if (rank.is_main()) geolam::save_geometric_model(a.out, model, meta);
+  a.ranks.barrier();  // the weights are in place before any rank returns
 
   const int64_t ran = step - run.first_step;
-  std::cerr << kProgram << ": " << ran << " steps in " << seconds << " s (" << (ran * train.batch) / std::max(seconds, 1e-9)
+  say << kProgram << ": " << ran << " steps in " << seconds << " s (" << (ran * global_batch) / std::max(seconds, 1e-9)
             << " frames/s)\n";
   if (!run.losses.empty())
-    std::cerr << kProgram << ": train loss " << run.loss_head() << " (first 10 steps) -> " << run.loss_tail()
+    say << kProgram << ": train loss " << run.loss_head() << " (first 10 steps) -> " << run.loss_tail()
               << " (last 10)\n";
-  std::cerr << kProgram << ": held-out loss " << eval_start.total.item() << " -> " << eval_end.total.item()
+  say << kProgram << ": held-out loss " << eval_start.total.item() << " -> " << eval_end.total.item()
             << "  (depth L1 " << eval_start.depth << " -> " << eval_end.depth << " m, normal 1-cos "
             << eval_start.normal << " -> " << eval_end.normal << ", RGB MSE " << eval_start.rgb << " -> "
             << eval_end.rgb << ")\n";
-  if (!a.preview.empty()) {
+  if (rank.is_main() && !a.preview.empty()) {
     strata::train::save_image_grid(a.preview, geolam::gfm_preview(model, eval_batch, 8), {.nrow = 8});
-    std::cerr << kProgram << ": preview of held-out frames in '" << a.preview
+    say << kProgram << ": preview of held-out frames in '" << a.preview
               << "' (rows: input, reconstruction, depth target, depth, normal target, normals)\n";
   }
-  std::cerr << kProgram << ": saved '" << a.out << "'\n";
+  if (const std::string cost = a.ranks.summary(); !cost.empty()) say << kProgram << ": " << cost << "\n";
+  say << kProgram << ": saved '" << a.out << "'\n";
   return {.steps = step};
 }
 

@@ -150,8 +150,10 @@ class GfmPretrainer {
     double loss, depth, normal, rgb, lr, grad_norm;
   };
 
-  GfmPretrainer(GeometricModel<float>& model, const GfmTrainOptions& o)
+  // ranks: alone, or one rank of a data-parallel job (its gradients averaged).
+  GfmPretrainer(GeometricModel<float>& model, const GfmTrainOptions& o, strata::train::Ranks<float> ranks = {})
       : model_(model),
+        ranks_(ranks),
         opt_(validated(o)),
         train_(model.named_parameters(), {.lr = o.lr,
                                           .min_lr_ratio = o.min_lr_ratio,
@@ -160,11 +162,13 @@ class GfmPretrainer {
                                           .weight_decay = o.weight_decay,
                                           .clip_grad = o.clip_grad}) {}
 
-  // One optimizer step on `batch`; the losses are those before the update.
+  // One optimizer step on `batch`; the losses are those before the update
+  // (the total's mean over the ranks).
   Step step(const GfmBatch& batch) {
     GfmLosses<float> l = gfm_losses(model_, batch, opt_);
-    const ScheduledAdamW::Update u = train_.step(l.total);
-    return {static_cast<double>(l.total.item()), l.depth, l.normal, l.rgb, u.lr, u.grad_norm};
+    const double loss = ranks_.mean(static_cast<double>(l.total.item()));
+    const ScheduledAdamW::Update u = train_.step(l.total, ranks_);
+    return {loss, l.depth, l.normal, l.rgb, u.lr, u.grad_norm};
   }
 
   strata::optim::AdamW<float>& optimizer() { return train_.optimizer(); }
@@ -178,6 +182,7 @@ class GfmPretrainer {
   }
 
   GeometricModel<float>& model_;
+  strata::train::Ranks<float> ranks_;
   GfmTrainOptions opt_;
   ScheduledAdamW train_;
 };

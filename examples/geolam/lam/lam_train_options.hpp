@@ -42,6 +42,8 @@
 #include <string>
 #include <vector>
 
+#include <strata/train/parallel.hpp>
+
 #include "../data/endpoints.hpp"
 #include "lam_objective.hpp"
 
@@ -87,6 +89,10 @@ struct LamTrainOptions {
   bool train = true;  // false: save the random initialization (the ablation's "random IDM" row)
   // Called after every optimizer step with the number of steps done (tests, the ablation runner).
   std::function<void(int64_t)> on_step;
+  // Alone, or one rank of a data-parallel job (strata/train/parallel.hpp):
+  // each rank draws `batch` clips a step, or batch / ranks with
+  // ranks.fixed_global_batch.
+  strata::train::Ranks<float> ranks;
 
   int64_t resolved_geo_hold() const { return geo_hold >= 0 ? geo_hold : steps / 20; }
   int64_t resolved_geo_ramp() const { return geo_ramp >= 0 ? geo_ramp : std::max<int64_t>(1, steps / 200); }
@@ -105,6 +111,7 @@ struct LamTrainOptions {
     need(!out.empty(), "out (the run folder) is required");
     need(steps >= 1, "steps must be at least 1, got " + std::to_string(steps));
     need(batch >= 1, "batch must be at least 1, got " + std::to_string(batch));
+    ranks.check(batch);
     need(lr > 0 && lr < 1, "lr must be in (0, 1), got " + std::to_string(lr));
     need(lambda_pixel >= 0, "lambda_pixel must be non-negative");
     need(geo_hold >= -1 && geo_ramp >= -1, "geo_hold and geo_ramp must be >= 0 (or -1 for the scaled default)");

@@ -129,6 +129,16 @@ inline nlohmann::json run_identity(const LamTrainOptions& o, const LamConfig& cf
           {"trained", o.train}};
 }
 
+// The identity of a run on several ranks also holds how its batch is split:
+// a resume on another number of ranks would draw other clips.
+inline nlohmann::json run_identity_of_ranks(nlohmann::json identity, const LamTrainOptions& o) {
+  if (o.ranks.size() > 1) {
+    identity["world_size"] = o.ranks.size();
+    identity["rank_batch"] = o.ranks.per_rank(o.batch);
+  }
+  return identity;
+}
+
 inline std::vector<int64_t> eval_indices(int64_t n, int64_t count, uint64_t seed) {
   if (n == 0 || count == 0) return {};
   std::vector<int64_t> p = strata::train::Sampler(n, {.batch_size = 1, .shuffle = true, .seed = seed}).permutation(0);
@@ -155,16 +165,21 @@ struct LamStep {
 };
 
 // One optimizer step: the losses of `batch`, backward, gradient-norm clipping
-// (clip_grad > 0), AdamW. The trainer's step and the benchmark's.
+// (clip_grad > 0), AdamW. The trainer's step and the benchmark's. On one rank
+// of a data-parallel job (`ranks`), the loss is the mean over the ranks,
+// known to all before any backward, so every rank skips a non-finite step
+// together, and backward averages the gradients.
 inline LamStep lam_train_step(const LatentActionModel<float>& model, strata::optim::Optimizer<float>& optimizer,
                               const LamBatch<float>& batch, LamObjective objective, double lambda_pixel,
-                              double lambda_geo, double clip_grad) {
+                              double lambda_geo, double clip_grad,
+                              const strata::train::Ranks<float>& ranks = {}) {
   LamStep s;
   s.losses = model.losses(batch, objective, lambda_pixel, lambda_geo);
   s.loss = static_cast<double>(s.losses.total.item());
+  s.loss = ranks.mean(s.loss);
   if (!std::isfinite(s.loss)) return s;  // the caller decides; nothing was updated
   optimizer.zero_grad();
-  s.losses.total.backward();
+  ranks.backward(s.losses.total);
   s.grad_norm = clip_grad > 0 ? strata::optim::clip_grad_norm_(model.parameters(), clip_grad) : 0.0;
   optimizer.step();
   return s;
@@ -248,9 +263,9 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
     throw std::runtime_error("tokens '" + o.tokens + "' have " + std::to_string(data.regions()) +
                              " regions per clip, the model predicts " + std::to_string(cfg.regions_h) + "x" +
                              std::to_string(cfg.regions_w) + " (set regions_h/regions_w in --config)");
-  if (static_cast<int64_t>(data.train().size()) < o.batch)
+  if (static_cast<int64_t>(data.train().size()) < o.ranks.global(o.batch))
     throw std::runtime_error("dataset '" + o.data + "' has " + std::to_string(data.train().size()) +
-                             " training clips, fewer than one batch of " + std::to_string(o.batch));
+                             " training clips, fewer than one batch of " + std::to_string(o.ranks.global(o.batch)));
   const bool geometry_on = o.objective == LamObjective::full && data.has_geometry();
   // M* standardized per channel with training-split statistics (lam_data.hpp), in every batch.
   const Standardizer<float> geo_std = data.has_geometry() ? data.token_standardizer() : Standardizer<float>{};
@@ -259,27 +274,31 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
     standardize_tokens(b, geo_std);
     return b;
   };
-  const nlohmann::json identity = run_identity(o, cfg, gfm_hash, data, geo_std);
+  const nlohmann::json identity = run_identity_of_ranks(run_identity(o, cfg, gfm_hash, data, geo_std), o);
+  const strata::train::RunRank rank = o.ranks.rank();
+  std::ostream& say = rank.is_main() ? std::cerr : strata::train::nowhere();
   if (fs::exists(o.out) && !fs::is_directory(o.out))
     throw std::runtime_error("--out '" + o.out + "' exists and is not a folder");
 
   // ---- model, optimizer, schedule
   strata::Generator init(o.seed);
   LatentActionModel<float> model(cfg, gfm, init);
+  o.ranks.replicate(model);  // rank 0's initialization on every rank
   strata::optim::AdamW<float> optimizer(
       strata::optim::param_groups_no_decay(model.trainable_named_parameters(), o.weight_decay), {.lr = o.lr});
   strata::optim::LRScheduler<float> scheduler(
       optimizer, strata::optim::CosineWarmup(o.resolved_warmup(), std::max<int64_t>(o.steps, 1 + o.resolved_warmup()),
                                              o.min_lr_ratio));
   strata::train::Sampler sampler(static_cast<int64_t>(data.train().size()),
-                                 {.batch_size = o.batch, .shuffle = true, .drop_last = true, .seed = o.seed});
+                                 {.batch_size = o.ranks.per_rank(o.batch), .shuffle = true, .drop_last = true, .seed = o.seed,
+                                  .rank = rank.rank, .world_size = rank.size});
 
   // ---- run folder and the loop (strata::train::TrainLoop: resume, stop, checkpoints, metrics, progress)
   fs::create_directories(o.out);  // only now, after every input was read
   LamTrainResult result;
   result.metrics = (fs::path(o.out) / kLamRunMetrics).string();
   strata::train::Resumable<float> state{.model = &model, .optimizer = &optimizer, .scheduler = &scheduler};
-  strata::train::TrainLoop<float> loop({.name = kWho,
+  strata::train::LoopOptions loop_options{.name = kWho,
                                         .label = "lam",
                                         .steps = o.train ? o.steps : 0,
                                         .checkpoint_dir = (fs::path(o.out) / kLamRunCheckpoints).string(),
@@ -293,15 +312,16 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
                                                        "geo_mean"},
                                         .progress = o.progress,
                                         .log_every = o.log_every,
-                                        .on_step = o.on_step},
-                                       state, identity);
+                                        .on_step = o.on_step};
+  strata::train::use_ranks(loop_options, o.ranks.parallel);
+  strata::train::TrainLoop<float> loop(loop_options, state, identity);
   strata::train::Prefetcher<LamBatch<float>> loader(
       sampler, [&](const std::vector<int64_t>& idx) { return make_batch(data.train(), idx); }, o.prefetch);
   strata::train::bind_loader(loop, loader);
   loop.resume();
 
   const LamDataSummary& s = data.summary();
-  std::cerr << kWho << ": " << s.human_episodes << " human + " << s.video_episodes << " video episodes ("
+  say << kWho << ": " << s.human_episodes << " human + " << s.video_episodes << " video episodes ("
             << s.robot_episodes << " robot episodes not used), " << s.train_episodes << " train / "
             << s.held_out_episodes << " held out; " << data.train().size() << " training clips, "
             << data.held_out().size() << " held out; geometry "
@@ -310,9 +330,13 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
                             : std::string(data.has_geometry() ? "off (objective " + objective_name(o.objective) + ")"
                                                               : "off (no tokens)"))
             << "\n";
-  std::cerr << kWho << ": preset " << o.preset << ", objective " << objective_name(o.objective) << ", "
-            << model.num_parameters() << " trainable parameters, " << o.steps << " steps of " << o.batch
-            << " clips, lr " << o.lr << ", " << strata::get_num_threads() << " threads\n";
+  say << kWho << ": preset " << o.preset << ", objective " << objective_name(o.objective) << ", "
+            << model.num_parameters() << " trainable parameters, " << o.steps << " steps of " << o.ranks.global(o.batch)
+            << " clips, lr " << o.lr << ", " << strata::get_num_threads() << " threads"
+            << (rank.size > 1 ? " per rank, " + std::to_string(rank.size) + " ranks of " +
+                                    std::to_string(o.ranks.per_rank(o.batch)) + " clips each"
+                              : std::string())
+            << "\n";
 
   // ---- the held-out batch and the step
   const std::vector<int64_t> eval_idx = eval_indices(static_cast<int64_t>(data.held_out().size()), o.eval_clips,
@@ -329,7 +353,7 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
     LamBatch<float> batch = loader.next();
     const double lr = optimizer.param_groups()[0].lr;
     const double lg = geometry_on ? lambda_geo(step, o.resolved_geo_hold(), o.resolved_geo_ramp()) : 0.0;
-    const LamStep st = lam_train_step(model, optimizer, batch, o.objective, o.lambda_pixel, lg, o.clip_grad);
+    const LamStep st = lam_train_step(model, optimizer, batch, o.objective, o.lambda_pixel, lg, o.clip_grad, o.ranks);
     strata::train::StepOutput out{.loss = st.loss};
     if (!std::isfinite(st.loss)) return out;  // the loop stops the run, naming the step
     scheduler.step();
@@ -357,27 +381,30 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
 
   // ---- export
   result.encoder = (fs::path(o.out) / kLamRunEncoder).string();
-  save_latent_action_encoder(result.encoder, model,
-                             {{"generator", kWho},
-                              {"preset", o.preset},
-                              {"objective", objective_name(o.objective)},
-                              {"steps", std::to_string(step)},
-                              {"seed", std::to_string(o.seed)},
-                              {"trained", o.train ? "true" : "false"},
-                              {"data", o.data},
-                              {"gfm", o.gfm},
-                              {"gfm_hash", gfm_hash}});
+  if (rank.is_main())
+    save_latent_action_encoder(result.encoder, model,
+                               {{"generator", kWho},
+                                {"preset", o.preset},
+                                {"objective", objective_name(o.objective)},
+                                {"steps", std::to_string(step)},
+                                {"seed", std::to_string(o.seed)},
+                                {"trained", o.train ? "true" : "false"},
+                                {"data", o.data},
+                                {"gfm", o.gfm},
+                                {"gfm_hash", gfm_hash}});
+  o.ranks.barrier();  // the encoder is in place before any rank returns it
   const int64_t ran = step - first;
   if (ran > 0)
-    std::cerr << kWho << ": " << ran << " steps in " << result.seconds << " s ("
-              << static_cast<double>(ran * o.batch) / std::max(result.seconds, 1e-9) << " clips/s); train loss "
+    say << kWho << ": " << ran << " steps in " << result.seconds << " s ("
+        << static_cast<double>(ran * o.ranks.global(o.batch)) / std::max(result.seconds, 1e-9) << " clips/s); train loss "
               << result.loss_head << " (first 10 steps) -> " << result.loss_tail << " (last 10), L_pixel "
               << result.pixel_head << " -> " << result.pixel_tail << "\n";
   if (eval_batch)
-    std::cerr << kWho << ": held-out L_pixel with the clip's own Z " << result.eval_start.pixel_own << " -> "
+    say << kWho << ": held-out L_pixel with the clip's own Z " << result.eval_start.pixel_own << " -> "
               << result.eval_end.pixel_own << ", with a shuffled clip's Z " << result.eval_start.pixel_shuffled
               << " -> " << result.eval_end.pixel_shuffled << " (copying I^t: " << result.eval_end.pixel_copy << ")\n";
-  std::cerr << kWho << ": checkpoint '" << result.checkpoint << "', encoder '" << result.encoder << "'\n";
+  if (const std::string cost = o.ranks.summary(); !cost.empty()) say << kWho << ": " << cost << "\n";
+  say << kWho << ": checkpoint '" << result.checkpoint << "', encoder '" << result.encoder << "'\n";
   return result;
 }
 

@@ -177,11 +177,14 @@ std::shared_ptr<VideoDiT<float>> video_prior_init(const WamConfig& cfg, uint64_t
 
 // Trains the prior on the one training loop (strata::train::TrainLoop; `loop`
 // sets its name, progress bar, metrics and, with a checkpoint folder, resume;
-// the steps come from options) and saves it at out_path.
+// the steps come from options) and saves it at out_path. On several ranks
+// (`ranks`) the batch stays options.batch clips a step, split over the ranks
+// (it must divide): a step's clips are a function of the step.
 VideoPriorResult train_video_prior(const FeatureCache& cache, const WamConfig& cfg, const VideoPriorOptions& options,
                                    const std::string& out_path,
                                    const std::function<void(int64_t step, double loss)>& progress = {},
-                                   strata::train::LoopOptions loop = {.name = "video prior", .progress = false});
+                                   strata::train::LoopOptions loop = {.name = "video prior", .progress = false},
+                                   const strata::train::Ranks<float>& ranks = {});
 
 // Writes a prior file atomically; `extra` adds metadata, the keys above win.
 void save_video_prior(const std::string& path, const VideoDiT<float>& video, const Standardizer<float>& video_stats,
@@ -293,10 +296,19 @@ inline void save_video_prior(const std::string& path, const VideoDiT<float>& vid
 inline VideoPriorResult train_video_prior(const FeatureCache& cache, const WamConfig& cfg,
                                           const VideoPriorOptions& o, const std::string& out_path,
                                           const std::function<void(int64_t step, double loss)>& progress,
-                                          strata::train::LoopOptions loop) {
+                                          strata::train::LoopOptions loop, const strata::train::Ranks<float>& ranks) {
   const auto start = std::chrono::steady_clock::now();
   const VideoPriorData data(cache, cfg, o);  // validates o, cfg and their fit to the cache
+  const strata::train::RunRank rank = ranks.rank();
+  const int64_t global = static_cast<int64_t>(data.indices(0).size());
+  if (global % rank.size != 0)
+    throw std::runtime_error("video prior: a batch of " + std::to_string(global) + " clips does not split over " +
+                             std::to_string(rank.size) + " ranks");
+  const int64_t share = global / rank.size;
+  // Each rank draws its own noise; rank 0 the single process's.
+  const uint64_t noise_seed = o.seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(rank.rank));
   std::shared_ptr<VideoDiT<float>> video = video_prior_init(cfg, o.seed);
+  ranks.replicate(*video);
   // Unconditioned prior: ℓ takes no update here (see the top of this file).
   video->task_embedder->freeze();
   strata::nn::NamedTensors<float> params;
@@ -311,13 +323,17 @@ inline VideoPriorResult train_video_prior(const FeatureCache& cache, const WamCo
   strata::train::Resumable<float> state{
       .model = video.get(), .optimizer = &train.optimizer(), .scheduler = &train.scheduler()};
   loop.steps = o.steps;
-  strata::train::TrainLoop<float> runner(std::move(loop), state,
-                                         {{"model", cfg}, {"options", o}, {"cache_hash", cache.hash()}});
+  strata::train::use_ranks(loop, ranks.parallel);
+  nlohmann::json identity = {{"model", cfg}, {"options", o}, {"cache_hash", cache.hash()}};
+  if (rank.size > 1) identity["world_size"] = rank.size;
+  strata::train::TrainLoop<float> runner(std::move(loop), state, identity);
   video->train();
   const strata::train::LoopResult run = runner.run([&](int64_t step) {  // the batch is a function of the step
-    const strata::Tensor<float> loss = video_prior_loss(*video, data.batch(step));
-    train.step(loss);
-    const double l = static_cast<double>(loss.item());
+    const std::vector<int64_t> all = data.indices(step);
+    const std::vector<int64_t> mine(all.begin() + rank.rank * share, all.begin() + (rank.rank + 1) * share);
+    const strata::Tensor<float> loss = video_prior_loss(*video, data.batch(mine, noise_seed, step));
+    const double l = ranks.mean(static_cast<double>(loss.item()));
+    train.step(loss, ranks);
     if (progress) progress(step, l);
     return strata::train::StepOutput{.loss = l};
   });
@@ -332,10 +348,12 @@ inline VideoPriorResult train_video_prior(const FeatureCache& cache, const WamCo
   r.steps = o.steps;
   r.loss_head = strata::train::head_mean(run.losses, w);
   r.loss_tail = strata::train::tail_mean(run.losses, w);
-  save_video_prior(out_path, *video, data.video(), cache.info().ev_hash, cache.hash(), o,
-                   {{"loss_head", std::to_string(r.loss_head)},
-                    {"loss_tail", std::to_string(r.loss_tail)},
-                    {"steps", std::to_string(o.steps)}});
+  if (rank.is_main())
+    save_video_prior(out_path, *video, data.video(), cache.info().ev_hash, cache.hash(), o,
+                     {{"loss_head", std::to_string(r.loss_head)},
+                      {"loss_tail", std::to_string(r.loss_tail)},
+                      {"steps", std::to_string(o.steps)}});
+  ranks.barrier();  // the prior is in place before any rank returns
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return r;
 }

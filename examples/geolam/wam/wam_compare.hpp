@@ -116,6 +116,10 @@ struct CompareOptions {
   int64_t eval_clips = 256;       // held-out clips of the open-loop MSE
   bool figures = true;            // rollout.png per WAM unit
   std::function<void(const std::string&)> log;  // progress lines; default: stderr
+  // Under mpirun: the units dealt out to the ranks (unit i to rank i mod N),
+  // each trained and evaluated on its rank alone; rank 0 then gathers their
+  // result.json files into the tables. Alone: every unit here.
+  strata::train::Ranks<float> ranks;
 
   int64_t resolved_seeds() const { return seeds > 0 ? seeds : (train.preset == "small" ? 2 : 1); }
   int resolved_trials() const { return trials > 0 ? trials : (train.preset == "small" ? 50 : 20); }
@@ -208,6 +212,17 @@ class CompareRunner {
            std::to_string(id_.size()) + " ID + " + std::to_string(ood_.size()) + " OOD trials each, preset " +
            o_.train.preset + ", " + std::to_string(o_.train.resolved_steps()) + " steps per trained row");
     CompareResult result;
+    if (o_.ranks.size() > 1) {  // this rank's share; the tables come after, from the units' files
+      const strata::train::RunRank me = o_.ranks.rank();
+      bool stopped = false;
+      for (std::size_t i = 0; i < units_.size() && !stopped; ++i)
+        if (static_cast<int>(i % static_cast<std::size_t>(me.size)) == me.rank)
+          stopped = !unit(units_[i].first, units_[i].second, i, result);
+      if (o_.ranks.any(stopped) || !me.is_main()) {
+        result.stopped = result.stopped || stopped || me.is_main();
+        return result;
+      }
+    }
     for (std::size_t i = 0; i < units_.size(); ++i) {
       const auto& [key, seed] = units_[i];
       std::optional<CompareRecord> r = unit(key, seed, i, result);
@@ -305,6 +320,7 @@ class CompareRunner {
   bool train_unit(const CompareRowSpec& spec, uint64_t seed, const std::string& dir, std::size_t index,
                   CompareRecord& r, CompareResult& result) {
     WamTrainOptions t = o_.train;
+    t.ranks = {};  // a unit trains on its rank alone
     t.out = dir;
     t.lam = spec.lam;
     t.latent = spec.latent;

@@ -113,6 +113,9 @@ struct WamTrainOptions {
   std::string row;                 // the artifact's "row" metadata (the comparison's row name); empty: none
   // Called after every optimizer step with the number of steps done (tests, the comparison runner).
   std::function<void(int64_t)> on_step;
+  // Alone, or one rank of a data-parallel job (strata/train/parallel.hpp):
+  // each rank draws the batch, or batch / ranks with ranks.fixed_global_batch.
+  strata::train::Ranks<float> ranks;
 
   int64_t resolved_steps() const { return steps >= 0 ? steps : wam_train_preset(preset).steps; }
   int64_t resolved_batch() const { return batch >= 0 ? batch : wam_train_preset(preset).batch; }
@@ -231,6 +234,16 @@ inline nlohmann::json run_identity(const WamTrainOptions& o, const WamConfig& cf
           {"train_clips", data.train().size()}};
 }
 
+// A run on several ranks also records how its batch splits: a resume on
+// another number of ranks would draw other clips and noise.
+inline nlohmann::json run_identity_of_ranks(nlohmann::json identity, const WamTrainOptions& o) {
+  if (o.ranks.size() > 1) {
+    identity["world_size"] = o.ranks.size();
+    identity["rank_batch"] = o.ranks.per_rank(o.resolved_batch());
+  }
+  return identity;
+}
+
 
 inline strata::train::MetricRow eval_row(const WamEval& e) {
   strata::train::MetricRow r{{"action_mse", e.action_mse},
@@ -250,7 +263,12 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
   using namespace wam_train_detail;
   o.validate();
   if (o.threads > 0) strata::set_num_threads(o.threads);
-  const int64_t steps = o.resolved_steps(), batch = o.resolved_batch();
+  const int64_t steps = o.resolved_steps(), batch = o.ranks.per_rank(o.resolved_batch());
+  o.ranks.check(o.resolved_batch());
+  const strata::train::RunRank rank = o.ranks.rank();
+  std::ostream& say = rank.is_main() ? std::cerr : strata::train::nowhere();
+  // Each rank draws its own noise; rank 0 the single process's.
+  const uint64_t noise_seed = o.seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(rank.rank));
 
   // ---- inputs, all read and checked before anything is written
   const WamConfig cfg = model_config(o);
@@ -266,9 +284,9 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
     throw std::runtime_error("cache '" + o.cache + "' does not fit the model: " + e.what());
   }
   const WamClipSource& data = *source;
-  if (static_cast<int64_t>(data.train().size()) < batch)
+  if (static_cast<int64_t>(data.train().size()) < batch * rank.size)
     throw std::runtime_error("cache '" + o.cache + "' has " + std::to_string(data.train().size()) +
-                             " training clips, fewer than one batch of " + std::to_string(batch));
+                             " training clips, fewer than one batch of " + std::to_string(batch * rank.size));
   if (fs::exists(o.out) && !fs::is_directory(o.out))
     throw std::runtime_error("--out '" + o.out + "' exists and is not a folder");
 
@@ -295,7 +313,9 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
                                std::to_string(o.holdout_fraction) + ", " + std::to_string(o.split_seed) +
                                "), so it may have seen this run's held-out demos; train the prior with this split");
   }
-  const nlohmann::json identity = run_identity(o, cfg, lam, cache, data, module_fingerprint(model.state_dict()));
+  o.ranks.replicate(model);  // rank 0's initialization on every rank, before its fingerprint
+  const nlohmann::json identity =
+      run_identity_of_ranks(run_identity(o, cfg, lam, cache, data, module_fingerprint(model.state_dict())), o);
   ScheduledAdamW opt(model.named_parameters(), {.lr = o.resolved_lr(),
                                                 .min_lr_ratio = o.min_lr_ratio,
                                                 .warmup = o.resolved_warmup(),
@@ -304,7 +324,8 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
                                                 .clip_grad = o.clip_grad});
   strata::optim::EMA<float> ema(model, o.ema_decay, /*warmup=*/true);
   strata::train::Sampler sampler(static_cast<int64_t>(data.train().size()),
-                                 {.batch_size = batch, .shuffle = true, .drop_last = true, .seed = o.seed});
+                                 {.batch_size = batch, .shuffle = true, .drop_last = true, .seed = o.seed,
+                                  .rank = rank.rank, .world_size = rank.size});
 
   // ---- run folder and the loop (strata::train::TrainLoop: resume, stop, checkpoints, metrics, progress)
   fs::create_directories(o.out);  // only now, after every input was read
@@ -313,7 +334,7 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
   // The EMA shadow is part of the run: the artifact is made from it.
   strata::train::Resumable<float> state{
       .model = &model, .optimizer = &opt.optimizer(), .scheduler = &opt.scheduler(), .ema = &ema};
-  strata::train::TrainLoop<float> loop({.name = kWho,
+  strata::train::LoopOptions loop_options{.name = kWho,
                                         .label = "wam",
                                         .steps = steps,
                                         .checkpoint_dir = (fs::path(o.out) / kWamRunCheckpoints).string(),
@@ -327,20 +348,25 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
                                         .progress = o.progress,
                                         .log_every = o.log_every,
                                         .project_after = kProjectAfter,
-                                        .on_step = o.on_step},
-                                       state, identity);
+                                        .on_step = o.on_step};
+  strata::train::use_ranks(loop_options, o.ranks.parallel);
+  strata::train::TrainLoop<float> loop(loop_options, state, identity);
   strata::train::bind_loader(loop, sampler);
   loop.resume();
 
   const WamSplit& split = data.split();
-  std::cerr << kWho << ": " << split.train.size() << " training / " << split.held_out.size()
+  say << kWho << ": " << split.train.size() << " training / " << split.held_out.size()
             << " held-out robot demos, " << data.train().size() << " training clips, " << data.held_out().size()
             << " held out; " << (cfg.latent ? "Z* of '" + lam + "'" : std::string("baseline without latent tokens"))
             << "; Video DiT from " << (o.prior.empty() ? std::string("its random initialization") : "'" + o.prior + "'")
             << "\n";
-  std::cerr << kWho << ": preset " << o.preset << ", " << model.num_parameters() << " parameters, " << steps
-            << " steps of " << batch << " clips, lr " << o.resolved_lr() << ", EMA " << o.ema_decay << ", "
-            << strata::get_num_threads() << " threads\n";
+  say << kWho << ": preset " << o.preset << ", " << model.num_parameters() << " parameters, " << steps
+            << " steps of " << batch * rank.size << " clips, lr " << o.resolved_lr() << ", EMA " << o.ema_decay << ", "
+            << strata::get_num_threads() << " threads"
+            << (rank.size > 1 ? " per rank, " + std::to_string(rank.size) + " ranks of " + std::to_string(batch) +
+                                    " clips each"
+                              : std::string())
+            << "\n";
 
   // ---- the held-out evaluation (with the EMA weights) and the step
   std::vector<WamEval> evals;  // at the start, every eval_every steps, at the end
@@ -352,12 +378,13 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
     return evals.back().clips > 0 ? eval_row(evals.back()) : strata::train::MetricRow{};
   };
   auto step_fn = [&](int64_t step) {
-    const WamBatch b = data.batch(data.train(), sampler.next(), o.seed, step);
+    const WamBatch b = data.batch(data.train(), sampler.next(), noise_seed, step);
     const WamPrediction<float> pred = model.forward(b.inputs);
     const WamLosses<float> l = wam_loss(cfg, pred.u_vid, pred.u_lat, pred.u_act, b.targets);
-    strata::train::StepOutput out{.loss = static_cast<double>(l.total.item())};
+    // The mean over the ranks, known to all before backward: every rank skips a non-finite step together.
+    strata::train::StepOutput out{.loss = o.ranks.mean(static_cast<double>(l.total.item()))};
     if (!std::isfinite(out.loss)) return out;  // the loop stops the run, naming the step
-    const ScheduledAdamW::Update u = opt.step(l.total);
+    const ScheduledAdamW::Update u = opt.step(l.total, o.ranks);
     const double decay = ema.current_decay();
     ema.update(model);
     const double act = static_cast<double>(l.act.item());
@@ -386,21 +413,23 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
                              {"cache", o.cache},
                              {"prior", o.prior}};
   if (!o.row.empty()) extra["row"] = o.row;
-  {
+  if (rank.is_main()) {
     auto swapped = ema.swap_into(model);
     save_wam_artifact(result.artifact, model, data.standardization(), o.spec, cache.info().ev_hash, lam,
                       identity.at("lam_hash").get<std::string>(), cache.hash(), std::move(extra));
   }
+  o.ranks.barrier();  // the artifact is in place before any rank returns it
   const int64_t ran = step - first;
   if (ran > 0)
-    std::cerr << kWho << ": " << ran << " steps in " << result.seconds << " s ("
+    say << kWho << ": " << ran << " steps in " << result.seconds << " s ("
               << result.seconds / static_cast<double>(ran) << " s/step); L_wam " << result.loss_head
               << " (first 10 steps) -> " << result.loss_tail << " (last 10)\n";
   if (result.eval_end.clips > 0)
-    std::cerr << kWho << ": held-out open-loop action MSE (standardized, EMA weights) " << result.eval_start.action_mse
+    say << kWho << ": held-out open-loop action MSE (standardized, EMA weights) " << result.eval_start.action_mse
               << " -> " << result.eval_end.action_mse << "; mean predictor " << result.eval_end.mean_predictor_mse
               << ", C^t shuffled across samples " << result.eval_end.action_mse_shuffled_context << "\n";
-  std::cerr << kWho << ": checkpoint '" << result.checkpoint << "', artifact '" << result.artifact << "'\n";
+  if (const std::string cost = o.ranks.summary(); !cost.empty()) say << kWho << ": " << cost << "\n";
+  say << kWho << ": checkpoint '" << result.checkpoint << "', artifact '" << result.artifact << "'\n";
   return result;
 }
 

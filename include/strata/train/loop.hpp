@@ -45,9 +45,10 @@
 ///
 /// Ranks: only the rank whose RunRank::rank is 0 writes checkpoints and
 /// metrics and prints; every rank resumes from the same file. The loop needs
-/// no communication of its own; a data-parallel layer averages gradients
-/// inside the step hook and, through `after_checkpoint`, lets the other ranks
-/// wait until rank 0's file is in place.
+/// no communication of its own; a data-parallel layer (train::Parallel,
+/// parallel.hpp) averages gradients inside the step hook, lets the other
+/// ranks wait through `after_checkpoint` until rank 0's file is in place, and
+/// makes a stop on one rank a stop on all at the same step (`any_rank`).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -75,6 +76,12 @@
 
 namespace strata::train {
 
+/// A stream that writes nothing: where the other ranks' messages go.
+inline std::ostream& nowhere() {
+  static std::ostream none(nullptr);  // a stream without a buffer writes nothing
+  return none;
+}
+
 /// Which process of a data-parallel run this is (rank 0 alone writes and prints).
 struct RunRank {
   int rank = 0;
@@ -101,6 +108,10 @@ struct LoopOptions {
   std::ostream* log = nullptr;  // messages; default std::cerr
   std::function<void(int64_t steps_done)> on_step{};  // after every step (tests, drivers)
   std::function<void()> after_checkpoint{};           // on every rank, after each checkpoint is written
+  /// On every rank at each step boundary: whether `flag` (this rank was asked
+  /// to stop) holds on any rank, so all ranks stop at the same step; empty:
+  /// this rank alone decides. A data-parallel layer all-reduces it.
+  std::function<bool(bool flag)> any_rank{};
 };
 
 /// What one step reports: its loss (before the update; a non-finite loss
@@ -327,7 +338,7 @@ class TrainLoop {
       bar.emplace(o_.steps, ProgressOptions{.desc = o_.label, .every = o_.log_every, .initial = step_});
     const auto t0 = std::chrono::steady_clock::now();
     for (; step_ < o_.steps; ++step_) {
-      if (stop.requested()) {
+      if (o_.any_rank ? o_.any_rank(stop.requested()) : stop.requested()) {
         save(step_);
         if (bar) bar->finish();
         if (main) {
@@ -338,7 +349,7 @@ class TrainLoop {
             say() << o_.name << ": stopped at step " << step_ << " (no checkpoint folder: the run cannot resume)\n";
         }
         r.stopped = true;
-        r.signal = stop.signal();
+        r.signal = stop.requested() ? stop.signal() : SIGTERM;  // a peer's signal stopped this rank
         r.steps = step_;
         r.seconds = seconds_since(t0);
         return r;
@@ -386,10 +397,9 @@ class TrainLoop {
   const std::optional<io::CheckpointManager>& checkpoints() const { return manager_; }
 
  private:
-  // Rank 0's messages; the other ranks' go nowhere (a stream without a buffer writes nothing).
+  // Rank 0's messages; the other ranks' go nowhere.
   std::ostream& say() const {
-    static std::ostream nowhere(nullptr);
-    return o_.rank.is_main() ? *o_.log : nowhere;
+    return o_.rank.is_main() ? *o_.log : nowhere();
   }
   static double seconds_since(std::chrono::steady_clock::time_point t) {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
