@@ -157,7 +157,8 @@ class Ablation {
           return strata::zeros<float>({x.size(0), 1, 1});
         },
         data_opt_);
-    std::cerr << "geolam_lam ablate: probe set '" << a.probe_data << "': " << labels_.robot.size() << " robot and "
+    (ranks_.rank().is_main() ? std::cerr : strata::train::nowhere())
+        << "geolam_lam ablate: probe set '" << a.probe_data << "': " << labels_.robot.size() << " robot and "
               << labels_.human.size() << " human clips; " << specs_.size() << " rows x " << a.flags.seeds
               << " seeds" << (a.feature_seeds ? " (feature rows " + std::to_string(*a.feature_seeds) + ")" : std::string())
               << "; LAM preset " << base_.preset << ", " << base_.steps << " steps of " << base_.batch << "\n";

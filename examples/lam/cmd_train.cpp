@@ -27,6 +27,7 @@ struct TrainArgs {
   std::optional<int64_t> steps, batch;
   std::optional<double> lr;
   bool no_progress = false, untrained = false, fixed_global_batch = false;
+  double bucket_mb = 25;
 };
 
 void run_train(const TrainArgs& a) {
@@ -43,7 +44,7 @@ void run_train(const TrainArgs& a) {
   o.objective = geolam::parse_objective(a.objective);
   o.progress = !a.no_progress;
   o.train = !a.untrained;
-  geolam::cli::MpiLaunch mpi;  // under mpirun: one rank of a data-parallel job
+  geolam::cli::MpiLaunch mpi(a.bucket_mb);  // under mpirun: one rank of a data-parallel job
   o.ranks = {.parallel = mpi.parallel(), .fixed_global_batch = a.fixed_global_batch};
   geolam::LamTrainResult r;
   mpi.run([&] { r = geolam::train_lam(o); });
@@ -151,6 +152,11 @@ const geolam::cli::RegisterCommand register_train{10, [](CLI::App& app) {
   sub->add_flag("--fixed-global-batch", args->fixed_global_batch,
                 "Under mpirun -np N: --batch is the global batch, each rank drawing batch / N clips (by default each "
                 "rank draws --batch clips, so the global batch is N x --batch)");
+  sub->add_option("--bucket-mb", args->bucket_mb,
+                  "Under mpirun: MiB of gradient per all-reduce; each starts as soon as its gradients are in, while "
+                  "backward goes on")
+      ->check(geolam::cli::positive_real())
+      ->capture_default_str();
   sub->add_flag("--no-progress", args->no_progress, "No progress bar");
   sub->add_flag("--untrained", args->untrained,
                 "Do not train: save the random initialization as checkpoint and encoder (the ablation's random-IDM "

@@ -8,6 +8,8 @@
 //   geolam::cli::MpiLaunch mpi;
 //   o.ranks.parallel = mpi.parallel();            // null on one process
 //   mpi.run([&] { geolam::train_lam(o); });       // an error on a rank ends every rank
+#include <algorithm>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
@@ -29,12 +31,15 @@ inline bool launched_by_mpirun() {
 
 class MpiLaunch {
  public:
-  MpiLaunch() {
+  // bucket_mb: MiB of gradient per all-reduce (DataParallelOptions::bucket_bytes).
+  explicit MpiLaunch(double bucket_mb = 25) {
     if (!launched_by_mpirun()) return;
+    if (!(bucket_mb > 0)) throw std::invalid_argument("the all-reduce bucket size must be positive");
 #if defined(GEOLAM_HAVE_MPI) && GEOLAM_HAVE_MPI
     env_.emplace();
     world_.emplace(strata::distributed::Communicator::world());
-    parallel_.emplace(*world_);
+    parallel_.emplace(*world_, strata::distributed::DataParallelOptions{
+                                   .bucket_bytes = std::max<int64_t>(1, static_cast<int64_t>(bucket_mb * (1 << 20)))});
 #else
     throw std::runtime_error("started by mpirun, but this program was built without MPI (install libopenmpi-dev "
                              "and rebuild): each rank would train alone");

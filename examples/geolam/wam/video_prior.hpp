@@ -308,9 +308,9 @@ inline VideoPriorResult train_video_prior(const FeatureCache& cache, const WamCo
   // Each rank draws its own noise; rank 0 the single process's.
   const uint64_t noise_seed = o.seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(rank.rank));
   std::shared_ptr<VideoDiT<float>> video = video_prior_init(cfg, o.seed);
-  ranks.replicate(*video);
   // Unconditioned prior: ℓ takes no update here (see the top of this file).
   video->task_embedder->freeze();
+  ranks.replicate(*video);  // after the freeze: the frozen embedder is in no bucket
   strata::nn::NamedTensors<float> params;
   for (const auto& [name, p] : video->named_parameters())
     if (name.rfind("task_embedder.", 0) != 0) params.emplace_back(name, p);
