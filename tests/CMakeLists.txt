@@ -229,7 +229,7 @@ if(TARGET strata::mpi)
     target_compile_options(test_data_parallel PRIVATE ${STRATA_TEST_OPT_FLAGS})
   endif()
   strata_target_options(test_data_parallel)
-  target_link_libraries(test_data_parallel PRIVATE strata::mpi GTest::gtest)
+  target_link_libraries(test_data_parallel PRIVATE strata::mpi strata::io GTest::gtest)
   add_test(NAME data_parallel_2_ranks
            COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS}
                    $<TARGET_FILE:test_data_parallel> ${MPIEXEC_POSTFLAGS})

@@ -6,8 +6,12 @@
 // main() makes a failure on any rank fail the run on all.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdint>
+#include <filesystem>
+#include <sstream>
 #include <memory>
 #include <span>
 #include <string>
@@ -15,6 +19,7 @@
 
 #include <strata/distributed.hpp>
 #include <strata/strata.hpp>
+#include <strata/train.hpp>
 
 namespace {
 
@@ -236,6 +241,62 @@ TEST(DataParallel, ATransformerBlockOnTwoRanksMatchesOneProcess) {
   EXPECT_GT(ddp.last_sync().buckets, 1);
   EXPECT_FALSE(ddp_net.unused.grad().defined());
   EXPECT_FALSE(ddp_net.head->weight.grad().defined());
+}
+
+// A 2-rank TrainLoop whose ranks draw their own noise from their own
+// generators: run to `steps`, checkpointing every 2, resumed with "auto".
+struct LoopRun {
+  std::vector<double> weights;
+  uint64_t seed = 0, offset = 0;
+  int64_t first_step = 0;
+};
+LoopRun loop_run(const std::string& dir, int64_t steps, const std::string& resume) {
+  const int r = world().rank();
+  Net net(1, 16, /*with_extras=*/false);
+  sd::MpiParallel<double> parallel(world());
+  parallel.replicate(net);
+  strata::optim::AdamW<double> opt(net.parameters(), 1e-2);
+  strata::Generator noise(100 + static_cast<uint64_t>(r));  // each rank its own stream
+  strata::train::Resumable<double> state{.model = &net, .optimizer = &opt, .generators = {{"noise", &noise}}};
+  strata::train::LoopOptions lo{.name = "ranks", .steps = steps, .checkpoint_dir = dir, .checkpoint_every = 2,
+                                .resume = resume, .progress = false};
+  std::ostringstream quiet;
+  lo.log = &quiet;
+  strata::train::use_ranks(lo, &parallel);
+  strata::train::TrainLoop<double> loop(lo, state, {{"world_size", world().size()}});
+  const Batch batch = batches(1, 8)[0];
+  const strata::train::LoopResult res = loop.run([&](int64_t) {
+    const TD x = batch.x.slice(0, 4 * r, 4 * r + 4) + strata::randn<double>({4, 5}, noise) * 0.1;
+    const TD d = net.forward(x) - batch.y.slice(0, 4 * r, 4 * r + 4);
+    const TD loss = strata::mean(d * d);
+    opt.zero_grad();
+    parallel.backward(loss);
+    opt.step();
+    return strata::train::StepOutput{.loss = parallel.mean(loss.item())};
+  });
+  LoopRun out;
+  for (const auto& p : net.parameters())
+    for (double v : p.contiguous().to_vector()) out.weights.push_back(v);
+  out.seed = noise.seed();
+  out.offset = noise.offset();
+  out.first_step = res.first_step;
+  return out;
+}
+
+TEST(DataParallel, EachRankResumesItsOwnGenerators) {
+  // Rank 0 names the folders; every rank uses them.
+  std::string root = (std::filesystem::temp_directory_path() / ("strata-ddp-loop-" + std::to_string(::getpid()))).string();
+  world().broadcast(root, 0);
+  const LoopRun whole = loop_run(root + "/whole", 6, "none");
+  (void)loop_run(root + "/parts", 3, "none");  // checkpoints at steps 2 and 3
+  const LoopRun rest = loop_run(root + "/parts", 6, "auto");
+  world().barrier();
+  if (world().is_main()) std::filesystem::remove_all(root);
+  EXPECT_EQ(rest.first_step, 3);
+  // Rank 1 holds its own stream (seed 101), not rank 0's, and the run ends where the uninterrupted one does.
+  EXPECT_EQ(rest.seed, 100u + static_cast<uint64_t>(world().rank()));
+  EXPECT_EQ(rest.offset, whole.offset);
+  EXPECT_EQ(rest.weights, whole.weights);
 }
 
 TEST(DataParallel, BucketsFollowReverseRegistrationOrder) {

@@ -8,6 +8,8 @@
 #include <memory>
 #include <span>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "../train/parallel.hpp"
 #include "communicator.hpp"
@@ -39,6 +41,15 @@ class MpiParallel final : public train::Parallel<T> {
   double mean(double v) override {
     comm_.all_reduce(std::span<double>(&v, 1));
     return v / comm_.size();
+  }
+  std::vector<std::string> all_gather(const std::string& mine) override {
+    std::vector<std::string> all;
+    for (int root = 0; root < comm_.size(); ++root) {
+      std::string s = root == comm_.rank() ? mine : std::string();
+      comm_.broadcast(s, root);
+      all.push_back(std::move(s));
+    }
+    return all;
   }
   std::string summary() const override {
     if (steps_ == 0) return {};

@@ -112,6 +112,10 @@ struct LoopOptions {
   /// to stop) holds on any rank, so all ranks stop at the same step; empty:
   /// this rank alone decides. A data-parallel layer all-reduces it.
   std::function<bool(bool flag)> any_rank{};
+  /// On every rank: every rank's `mine`, by rank (a data-parallel layer's
+  /// all-gather). With it, a checkpoint holds each rank's generators
+  /// ("rng_ranks") and each rank resumes its own; empty: rank 0's for all.
+  std::function<std::vector<std::string>(const std::string& mine)> gather_ranks{};
 };
 
 /// What one step reports: its loss (before the update; a non-finite loss
@@ -284,7 +288,15 @@ class TrainLoop {
     }
     const std::string& path = *plan.path;
     try {
-      restore(io::CheckpointFile(path), state_);
+      const io::CheckpointFile file(path);
+      restore(file, state_);
+      if (ranks_generators()) {  // this rank's own generators, saved by rank
+        const nlohmann::json& m = file.meta();
+        const std::size_t n = m.contains("rng_ranks") ? m.at("rng_ranks").size() : 0;
+        check<IoError>(n == static_cast<std::size_t>(o_.rank.size), "it holds the generators of ", n,
+                       " ranks; this job has ", o_.rank.size);
+        set_generators(state_, m.at("rng_ranks").at(static_cast<std::size_t>(o_.rank.rank)));
+      }
     } catch (const std::exception& e) {
       throw IoError("resume: '" + path + "': " + e.what());
     }
@@ -326,7 +338,17 @@ class TrainLoop {
       if (!manager_) return;
       state_.step = at;
       if (loader_state_) state_.loader = loader_state_();
-      if (main) r.checkpoint = manager_->save(at, capture(state_));
+      // Every rank's generators, by rank (a collective: every rank takes part).
+      std::vector<std::string> rngs;
+      if (ranks_generators()) rngs = o_.gather_ranks(generators_json(state_).dump());
+      if (main) {
+        io::CheckpointData d = capture(state_);
+        if (!rngs.empty()) {
+          d.meta["rng_ranks"] = nlohmann::json::array();
+          for (const std::string& g : rngs) d.meta["rng_ranks"].push_back(nlohmann::json::parse(g));
+        }
+        r.checkpoint = manager_->save(at, d);
+      }
       if (o_.after_checkpoint) o_.after_checkpoint();
       saved_at = at;
     };
@@ -397,6 +419,11 @@ class TrainLoop {
   const std::optional<io::CheckpointManager>& checkpoints() const { return manager_; }
 
  private:
+  // Whether checkpoints hold each rank's generators (several ranks, a gather, generators to keep).
+  bool ranks_generators() const {
+    return o_.rank.size > 1 && static_cast<bool>(o_.gather_ranks) && !state_.generators.empty();
+  }
+
   // Rank 0's messages; the other ranks' go nowhere.
   std::ostream& say() const {
     return o_.rank.is_main() ? *o_.log : nowhere();

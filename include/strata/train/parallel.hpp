@@ -15,6 +15,7 @@
 /// @endcode
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "../nn/module.hpp"
 #include "loop.hpp"
@@ -38,6 +39,8 @@ class Parallel {
   virtual bool any(bool flag) = 0;
   /// The mean of `v` over the ranks (a global loss for the log).
   virtual double mean(double v) = 0;
+  /// Every rank's `mine`, by rank (small strings: a checkpoint's per-rank state).
+  virtual std::vector<std::string> all_gather(const std::string& mine) = 0;
   /// One line on what the gradient averaging cost so far (empty: nothing to say).
   virtual std::string summary() const { return {}; }
 };
@@ -85,7 +88,8 @@ struct Ranks {
 
 /// The loop options of one rank of `p` (nothing changes when p is null):
 /// its RunRank, a barrier after each checkpoint so no rank reads one before
-/// rank 0 has written it, and a stop on any rank stopping all at one step.
+/// rank 0 has written it, a stop on any rank stopping all at one step, and
+/// each rank's generators saved and resumed as its own.
 template <class T>
 void use_ranks(LoopOptions& o, Parallel<T>* p) {
   if (!p) return;
@@ -95,6 +99,7 @@ void use_ranks(LoopOptions& o, Parallel<T>* p) {
     if (then) then();
   };
   o.any_rank = [p](bool flag) { return p->any(flag); };
+  o.gather_ranks = [p](const std::string& mine) { return p->all_gather(mine); };
 }
 
 }  // namespace strata::train

@@ -72,6 +72,26 @@ inline optim::OptimizerMeta optimizer_meta_from(const nlohmann::json& j) {
 }
 }  // namespace detail
 
+/// The run's generators as JSON: {name: {"seed": s, "offset": o}}.
+template <class T>
+nlohmann::json generators_json(const Resumable<T>& r) {
+  nlohmann::json rng = nlohmann::json::object();
+  for (const auto& [name, g] : r.generators) rng[name] = {{"seed", g->seed()}, {"offset", g->offset()}};
+  return rng;
+}
+
+/// Sets the run's generators from generators_json()'s form; an IoError names
+/// a generator it has no state for.
+template <class T>
+void set_generators(Resumable<T>& r, const nlohmann::json& rng) {
+  for (const std::pair<std::string, Generator*>& entry : r.generators) {
+    const std::string& name = entry.first;
+    check<IoError>(rng.is_object() && rng.contains(name), "resume: the checkpoint has no state for generator '", name,
+                   "'");
+    entry.second->set_state(rng.at(name).at("seed").get<uint64_t>(), rng.at(name).at("offset").get<uint64_t>());
+  }
+}
+
 /// Snapshot of the run as checkpoint data (tensors are copied, so training may
 /// go on while the snapshot is written).
 template <class T>
@@ -99,7 +119,7 @@ io::CheckpointData capture(const Resumable<T>& r) {
     d.add("ema.", cloned(tensors));
     d.meta["ema"] = {{"num_updates", st.num_updates}, {"decay", st.decay}};
   }
-  for (const auto& [name, g] : r.generators) d.meta["rng"][name] = {{"seed", g->seed()}, {"offset", g->offset()}};
+  if (!r.generators.empty()) d.meta["rng"] = generators_json(r);
   if (r.loader) d.meta["loader"] = {{"epoch", r.loader->epoch}, {"position", r.loader->position}};
   return d;
 }
@@ -122,12 +142,7 @@ void restore(const io::CheckpointFile& f, Resumable<T>& r) {
       const auto& e = detail::meta_at(m, "ema");
       r.ema->load_state_dict(f.section<T>("ema."), {e.at("num_updates").get<int64_t>(), e.at("decay").get<double>()});
     }
-    for (auto& entry : r.generators) {
-      const std::string& name = entry.first;
-      const nlohmann::json& rng = detail::meta_at(m, "rng");
-      check<IoError>(rng.contains(name), "resume: the checkpoint has no state for generator '", name, "'");
-      entry.second->set_state(rng.at(name).at("seed").get<uint64_t>(), rng.at(name).at("offset").get<uint64_t>());
-    }
+    if (!r.generators.empty()) set_generators(r, detail::meta_at(m, "rng"));
     if (m.contains("loader")) r.loader = detail::loader_from(m.at("loader"));
   } catch (const nlohmann::json::exception& e) {
     throw IoError(std::string("resume: the checkpoint's metadata is malformed: ") + e.what());
