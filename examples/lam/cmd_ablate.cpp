@@ -169,10 +169,17 @@ class Ablation {
     if (ranks_.size() > 1) {  // this rank's share of the units; the tables come after, from their files
       const strata::train::RunRank me = ranks_.rank();
       int64_t k = 0;
+      int stopped = 0;  // the exit status of a unit a signal stopped
       for (const RowSpec& spec : specs_)
-        for (int64_t i = 0; i < a_.seeds_of(spec); ++i, ++k)
-          if (k % me.size == me.rank) (void)unit(spec, a_.flags.first_seed + static_cast<uint64_t>(i));
-      ranks_.barrier();
+        for (int64_t i = 0; i < a_.seeds_of(spec) && stopped == 0; ++i, ++k)
+          if (k % me.size == me.rank) {
+            try {
+              (void)unit(spec, a_.flags.first_seed + static_cast<uint64_t>(i));
+            } catch (const CLI::RuntimeError& e) {  // stopped: its checkpoint is saved
+              stopped = e.get_exit_code();
+            }
+          }
+      if (ranks_.any(stopped != 0)) throw geolam::cli::StoppedOnEveryRank{stopped != 0 ? stopped : 130};
       if (!me.is_main()) return;
     }
     results_.clear();
@@ -286,7 +293,7 @@ class Ablation {
     std::cerr << "geolam_lam ablate: " << spec.key << " seed " << seed << ": training in " << dir << "\n";
     const geolam::LamTrainResult r = geolam::train_lam(o);
     if (r.stopped) {
-      write_tables();
+      if (ranks_.size() == 1) write_tables();  // on several ranks, rank 0 writes them from the finished units
       std::cerr << "geolam_lam ablate: stopped; run the same command again to continue\n";
       throw CLI::RuntimeError(128 + r.signal);
     }
@@ -414,10 +421,14 @@ const geolam::cli::RegisterCommand register_ablate{30, [](CLI::App& app) {
       ->check(at_least(1));
   sub->callback([args] {
     geolam::cli::MpiLaunch mpi;  // under mpirun: the units spread over the ranks
-    mpi.run([&] {
-      Ablation ablation(*args, {.parallel = mpi.parallel()});
-      ablation.run();
-    });
+    try {
+      mpi.run([&] {
+        Ablation ablation(*args, {.parallel = mpi.parallel()});
+        ablation.run();
+      });
+    } catch (const geolam::cli::StoppedOnEveryRank& s) {
+      throw CLI::RuntimeError(s.exit_code);
+    }
   });
 }};
 

@@ -40,7 +40,9 @@ void run_prior(PriorArgs a) {
   geolam::cli::MpiLaunch mpi;  // under mpirun: one rank of a data-parallel job
   const strata::train::Ranks<float> ranks{.parallel = mpi.parallel()};
   std::ostream& say = ranks.rank().is_main() ? std::cerr : strata::train::nowhere();
-  const geolam::FeatureCache cache = geolam::FeatureCache::load(a.cache);
+  std::optional<geolam::FeatureCache> loaded;
+  mpi.run([&] { loaded.emplace(geolam::FeatureCache::load(a.cache)); });
+  const geolam::FeatureCache& cache = *loaded;
   say << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
             << cfg.video_depth << "), " << a.o.steps << " steps of " << a.o.batch << " clips, "
             << strata::get_num_threads() << " threads" << (ranks.size() > 1 ? " per rank, " + std::to_string(ranks.size()) + " ranks" : std::string())

@@ -112,8 +112,10 @@ bool bitwise_equal(const Net& a, const Net& b) {
 }
 
 // k AdamW steps of DDP on 2 ranks, rank r on rows [r b, (r + 1) b) of each
-// batch of 2b, with rank 1 alone using `rank_one_only`; micro > 1 splits each
-// rank's share into that many no_sync micro-batches.
+// batch of 2b, with rank 1 alone using `rank_one_only`, in its first
+// micro-batch only; micro > 1 splits each rank's share into that many
+// no_sync micro-batches (so the synchronized pass must average a gradient
+// that only an earlier, unsynchronized one produced).
 std::unique_ptr<Net> train_ddp(int64_t bucket_bytes, int micro = 1, sd::SyncStats* last = nullptr, bool extras = true) {
   const int r = world().rank();
   auto net = std::make_unique<Net>(/*seed=*/1 + static_cast<uint64_t>(r), 16, extras);  // rank 1 starts elsewhere: broadcast fixes it
@@ -125,7 +127,7 @@ std::unique_ptr<Net> train_ddp(int64_t bucket_bytes, int micro = 1, sd::SyncStat
     const int64_t m = b / micro;
     for (int k = 0; k < micro; ++k) {
       TD loss = loss_of(*net, batch.x, batch.y, r * b + k * m, r * b + (k + 1) * m) / static_cast<double>(micro);
-      if (extras && r == 1 && k == micro - 1) loss = loss + strata::sum(net->rank_one_only * net->rank_one_only);
+      if (extras && r == 1 && k == 0) loss = loss + strata::sum(net->rank_one_only * net->rank_one_only);
       if (k + 1 < micro) {
         auto guard = ddp.no_sync();
         loss.backward();
@@ -320,7 +322,7 @@ TEST(DataParallel, ModulesThatDifferAcrossRanksFailOnEveryRank) {
   ASSERT_FALSE(what.empty()) << "no error on rank " << world().rank();
   EXPECT_NE(what.find("the ranks' modules differ"), std::string::npos) << what;
   if (world().rank() == 1) {
-    EXPECT_NE(what.find("rank 1 has parameter 'fc1.weight' [8,5] where rank 0 has parameter 'fc1.weight' [16,5]"), std::string::npos) << what;
+    EXPECT_NE(what.find("rank 1 has parameter 'fc1.weight' [8,5] trainable where rank 0 has parameter 'fc1.weight' [16,5] trainable"), std::string::npos) << what;
   }
   world().barrier();  // both ranks got here: nothing hangs
 }

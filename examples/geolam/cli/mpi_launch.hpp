@@ -29,6 +29,12 @@ inline bool launched_by_mpirun() {
          std::getenv("PMIX_RANK") != nullptr;
 }
 
+// Thrown on every rank once all agree that a signal stopped the work (the
+// exit status to return): not an error, so run() lets it through.
+struct StoppedOnEveryRank {
+  int exit_code = 130;
+};
+
 class MpiLaunch {
  public:
   // bucket_mb: MiB of gradient per all-reduce (DataParallelOptions::bucket_bytes).
@@ -43,6 +49,20 @@ class MpiLaunch {
 #else
     throw std::runtime_error("started by mpirun, but this program was built without MPI (install libopenmpi-dev "
                              "and rebuild): each rank would train alone");
+#endif
+  }
+  MpiLaunch(const MpiLaunch&) = delete;
+  MpiLaunch& operator=(const MpiLaunch&) = delete;
+  // An error that leaves this rank outside run() ends the job too: finalizing
+  // MPI would wait for peers that wait in a collective for this rank.
+  ~MpiLaunch() {
+#if defined(GEOLAM_HAVE_MPI) && GEOLAM_HAVE_MPI
+    if (world_ && std::uncaught_exceptions() > 0) {
+      std::fprintf(stderr, "rank %d of %d: an error outside the run ended this rank; ending the job\n",
+                   world_->rank(), world_->size());
+      std::fflush(stderr);
+      strata::distributed::Environment::abort(1);
+    }
 #endif
   }
   // The trainer's data-parallel layer; null on one process.

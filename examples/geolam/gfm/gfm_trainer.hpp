@@ -94,7 +94,10 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
   const strata::train::RunRank rank = a.ranks.rank();
   std::ostream& say = rank.is_main() ? std::cerr : strata::train::nowhere();
   nlohmann::json run_config = {{"model", model_cfg}, {"train", train}};
-  if (rank.size > 1) run_config["world_size"] = rank.size;  // a resume on another number of ranks draws other frames
+  if (rank.size > 1) {  // a resume on another number of ranks, or another split, draws other frames
+    run_config["world_size"] = rank.size;
+    run_config["rank_batch"] = batch;
+  }
 
   check_output_file(a.out, "--out");
   if (!a.preview.empty()) check_output_file(a.preview, "--preview");

@@ -2,6 +2,7 @@
 /// @file
 /// The backward pass: a topological walk of the graph from the root, latest op
 /// first, summing the gradients that reach each node before running it.
+#include <atomic>
 #include <optional>
 #include <queue>
 #include <unordered_map>
@@ -47,7 +48,8 @@ template <class T>
 Grads<T> AccumulateGrad<T>::apply(const Tensor<T>& g) {
   const Tensor<T> leaf(leaf_);
   detail::store_grad(leaf, g, /*may_steal=*/true);
-  for (const auto& [id, hook] : leaf_->post_accumulate_grad_hooks) hook(leaf);
+  const auto hooks = leaf_->post_accumulate_grad_hooks;  // a copy: a hook may add or remove hooks
+  for (const auto& [id, hook] : hooks) hook(leaf);
   return {};
 }
 
@@ -136,9 +138,9 @@ int64_t Tensor<T>::register_post_accumulate_grad_hook(std::function<void(const T
   check(is_leaf() && requires_grad(), "register_post_accumulate_grad_hook: only a leaf that requires grad "
                                       "accumulates a gradient");
   check(static_cast<bool>(hook), "register_post_accumulate_grad_hook: the hook is empty");
-  auto& hooks = impl().post_accumulate_grad_hooks;
-  const int64_t id = hooks.empty() ? 0 : hooks.back().first + 1;
-  hooks.emplace_back(id, std::move(hook));
+  static std::atomic<int64_t> next_id{0};  // never reused, so a stale id removes nothing
+  const int64_t id = next_id.fetch_add(1, std::memory_order_relaxed);
+  impl().post_accumulate_grad_hooks.emplace_back(id, std::move(hook));
   return id;
 }
 

@@ -158,6 +158,11 @@ class Request {
   Request(MPI_Request r, int rank) : r_(r), rank_(rank) {}
   Request(Request&& o) noexcept : r_(std::exchange(o.r_, MPI_REQUEST_NULL)), rank_(o.rank_) {}
   Request& operator=(Request&& o) noexcept {
+    if (active()) {  // MPI would go on writing into a buffer nobody waits for
+      std::fprintf(stderr, "rank %d: a non-blocking collective was replaced while still in flight; ending the job\n",
+                   rank_);
+      MPI_Abort(MPI_COMM_WORLD, 1);
+    }
     r_ = std::exchange(o.r_, MPI_REQUEST_NULL);
     rank_ = o.rank_;
     return *this;

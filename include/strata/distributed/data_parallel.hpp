@@ -40,10 +40,18 @@
 ///
 /// no_sync(): inside its scope backward only accumulates gradients locally;
 /// the first backward after it averages the accumulated sum (gradient
-/// accumulation over micro-batches).
+/// accumulation over micro-batches), a parameter's sum included when only an
+/// earlier micro-batch used it.
+///
+/// The hooks are always armed: any other backward pass that reaches the
+/// replicated parameters (an evaluation's, a second loss's) must run on every
+/// rank and be finished like a training pass, or run inside no_sync() with
+/// the gradients zeroed after. Buffers are broadcast at construction only
+/// (running statistics then drift apart between ranks; rank 0's are saved).
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <span>
 #include <string>
@@ -90,6 +98,15 @@ class DistributedDataParallel {
   DistributedDataParallel& operator=(const DistributedDataParallel&) = delete;
   ~DistributedDataParallel() {
     for (Slot& s : slots_) s.param.remove_post_accumulate_grad_hook(s.hook);
+    // All-reduces still in flight write into the buckets about to be freed:
+    // a backward pass failed part way on this rank, and the ranks no longer
+    // agree on the order of collectives, so the job cannot go on.
+    for (Bucket& b : buckets_)
+      if (b.request.active()) {
+        std::fprintf(stderr, "rank %d: DistributedDataParallel destroyed with gradient all-reduces in flight (a "
+                     "backward pass failed part way); ending the job\n", comm_.rank());
+        Environment::abort(1);
+      }
   }
 
   nn::Module<T>& module() const { return module_; }
@@ -115,8 +132,14 @@ class DistributedDataParallel {
     for (Slot& s : slots_)
       if (!s.ready) {
         Bucket& b = buckets_[static_cast<std::size_t>(s.bucket)];
-        std::fill_n(b.data.begin() + s.offset, s.numel, T(0));
-        s.used = 0;
+        if (s.accumulated) {  // a gradient from the no_sync passes before this one, not this pass's
+          const Tensor<T> g = s.param.grad().contiguous();
+          std::memcpy(b.data.data() + s.offset, g.data(), static_cast<std::size_t>(s.numel) * sizeof(T));
+          s.used = 1;
+        } else {
+          std::fill_n(b.data.begin() + s.offset, s.numel, T(0));
+          s.used = 0;
+        }
         --b.pending;
       }
     const int64_t before = next_start_;
@@ -140,6 +163,7 @@ class DistributedDataParallel {
         s.param.set_grad(g);
       }
       s.ready = false;
+      s.accumulated = false;
       s.used = 1;
     }
     for (Bucket& b : buckets_) b.pending = b.slots;
@@ -178,6 +202,7 @@ class DistributedDataParallel {
     int64_t bucket = 0, offset = 0, numel = 0;
     int64_t hook = -1;
     bool ready = false;
+    bool accumulated = false;  // took a gradient inside no_sync() since the last average
     int32_t used = 1;
   };
   struct Bucket {
@@ -188,9 +213,14 @@ class DistributedDataParallel {
 
   // "name [shape]" per parameter and buffer, rank 0's compared on every rank.
   void check_same_structure() const {
-    std::string mine;
+    // Everything the buckets' layout depends on: names, shapes, which take a
+    // gradient, the element type and the options.
+    std::string mine = strata::str("element bytes ", sizeof(T), ", bucket_bytes ", o_.bucket_bytes,
+                                   ", broadcast_buffers ", o_.broadcast_buffers, "\n");
     auto add = [&](const char* kind, const nn::NamedTensors<T>& named) {
-      for (const auto& [name, t] : named) mine += strata::str(kind, " '", name, "' ", t.shape(), "\n");
+      for (const auto& [name, t] : named)
+        mine += strata::str(kind, " '", name, "' ", t.shape(), t.requires_grad() ? " trainable" : "",
+                            t.is_contiguous() ? "" : " not contiguous", "\n");
     };
     add("parameter", module_.named_parameters());
     add("buffer", module_.named_buffers());
@@ -218,7 +248,7 @@ class DistributedDataParallel {
   void broadcast_state() const {
     auto send = [&](const nn::NamedTensors<T>& named) {
       for (const auto& [name, t] : named) {
-        check(t.is_contiguous(), "DistributedDataParallel: '", name, "' is not contiguous");
+        check(t.is_contiguous(), "DistributedDataParallel: '", name, "' is not contiguous");  // the same on every rank
         comm_.broadcast(std::span<T>(t.data(), static_cast<std::size_t>(t.numel())), 0);
       }
     };
@@ -256,8 +286,11 @@ class DistributedDataParallel {
 
   // A parameter's gradient is complete for this backward pass.
   void ready(std::size_t i) {
-    if (no_sync_) return;
     Slot& s = slots_[i];
+    if (no_sync_) {
+      s.accumulated = true;
+      return;
+    }
     check(!s.ready, "DistributedDataParallel: '", s.name, "' received a second gradient before its first was "
           "averaged: call finish_gradient_sync() (or use ddp.backward()) after each backward pass");
     s.ready = true;

@@ -281,6 +281,13 @@ class TrainLoop {
     resumed_ = true;
     if (!manager_) return step_ = 0;
     const ResumePlan plan = plan_resume(*manager_, o_.resume);
+    if (o_.gather_ranks) {  // every rank must resume from the same file, or their steps and collectives part ways
+      const std::vector<std::string> all = o_.gather_ranks(plan.path.value_or(""));
+      for (std::size_t r = 1; r < all.size(); ++r)
+        check<IoError>(all[r] == all[0], "resume: rank 0 found '", all[0].empty() ? "no checkpoint" : all[0],
+                       "' but rank ", r, " found '", all[r].empty() ? "no checkpoint" : all[r],
+                       "'; every rank must see the same checkpoint folder");
+    }
     for (const auto& s : plan.skipped) say() << o_.name << ": skipping checkpoint " << s << "\n";
     if (!plan.path) {
       if (o_.resume == "auto") say() << o_.name << ": no checkpoint in '" << manager_->dir() << "', starting fresh\n";
