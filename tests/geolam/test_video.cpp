@@ -45,6 +45,14 @@ Tensor<uint8_t> make_frames(int64_t t_count, int64_t h, int64_t w, F f) {
   return out;
 }
 
+// frames [T, H, W, 3] of hashed noise: no frame, row or pixel repeats another,
+// and ffv1 cannot compress it (a file's frame data dwarfs its header).
+Tensor<uint8_t> noise_frames(int64_t t_count, int64_t h, int64_t w) {
+  return make_frames(t_count, h, w, [h, w](int64_t t, int64_t y, int64_t x, int c) {
+    return static_cast<uint32_t>(((t * h + y) * w + x) * 3 + c) * 2654435761u >> 24;
+  });
+}
+
 double mean_abs_diff(const Tensor<uint8_t>& a, const Tensor<uint8_t>& b) {
   const auto va = a.contiguous().to_vector(), vb = b.contiguous().to_vector();
   double s = 0;
@@ -319,9 +327,7 @@ TEST(VideoReaderErrors, DecodedFramesAreComparedWithTheContainersClaims) {
     EXPECT_NEAR(r.measured_fps(), r.fps(), 0.01 * r.fps()) << name;
   }
   TempDir dir;
-  const auto frames = make_frames(40, 16, 16, [](int64_t t, int64_t y, int64_t x, int c) {
-    return static_cast<uint32_t>(((t * 16 + y) * 16 + x) * 3 + c) * 2654435761u >> 24;
-  });
+  const auto frames = noise_frames(40, 16, 16);
   const std::string full = dir.file("full.avi"), cut = dir.file("cut.avi");
   video_test::write_video(full, frames);
   {
@@ -354,9 +360,7 @@ TEST(VideoReaderErrors, DecodedFramesAreComparedWithTheContainersClaims) {
 TEST(VideoReader, ProbingTheRateChangesNoFrame) {
   video_test::QuietFFmpeg quiet;
   TempDir dir;
-  const auto frames = make_frames(30, 16, 16, [](int64_t t, int64_t y, int64_t x, int c) {
-    return static_cast<uint32_t>(((t * 16 + y) * 16 + x) * 3 + c) * 2654435761u >> 24;
-  });
+  const auto frames = noise_frames(30, 16, 16);
   const std::string path = dir.file("probe.mkv");
   video_test::write_video(path, frames);  // 12 fps
   VideoReader plain(path), probed(path);
@@ -399,10 +403,7 @@ TEST(VideoReaderErrors, TruncatedAviDecodesWhatItCan) {
   // AVI keeps its header in front: a cut file still opens and yields the frames before the cut.
   video_test::QuietFFmpeg quiet;
   TempDir dir;
-  // Noise, which ffv1 cannot compress, so the frame data dwarfs the header.
-  const auto frames = make_frames(10, 48, 48, [](int64_t t, int64_t y, int64_t x, int c) {
-    return static_cast<uint32_t>(((t * 48 + y) * 48 + x) * 3 + c) * 2654435761u >> 24;
-  });
+  const auto frames = noise_frames(10, 48, 48);
   const std::string full = dir.file("full.avi");
   video_test::write_video(full, frames);
   const std::string bytes = video_test::read_bytes(full);
@@ -579,9 +580,7 @@ TEST(VideoImport, FolderOfVideosBecomesEpisodes) {
 TEST(VideoImport, AVideoThatDisagreesWithItsContainerWarnsOrUnderStrictIsRefused) {
   video_test::QuietFFmpeg quiet;
   TempDir src, out;
-  const auto frames = make_frames(40, 16, 16, [](int64_t t, int64_t y, int64_t x, int c) {
-    return static_cast<uint32_t>(((t * 16 + y) * 16 + x) * 3 + c) * 2654435761u >> 24;
-  });
+  const auto frames = noise_frames(40, 16, 16);
   video_test::write_video(src.file("full.avi"), frames);
   const std::string bytes = video_test::read_bytes(src.file("full.avi"));
   std::filesystem::remove(src.file("full.avi"));
