@@ -143,8 +143,49 @@ inline float fma_kernel(int64_t iters, float mul, float add) {
 
 inline constexpr double kFlopsPerIter = 2.0 * kAccumulators * kLanes;
 
-// GFLOP/s of `threads` threads each running `iters` rounds at once.
-inline double fma_run(int threads, int64_t iters) {
+#if defined(__AVX512BF16__)
+inline constexpr bool kHaveDpbf16 = true;
+// As fma_kernel with `vdpbf16ps`: each instruction adds two bf16 products
+// into each fp32 lane (4 flops per lane). The accumulators grow by
+// 2·mul·add per round, far from overflow in any run here.
+inline float dpbf16_kernel(int64_t iters, float mul, float add) {
+  const __m512bh b = _mm512_cvtne2ps_pbh(_mm512_set1_ps(mul), _mm512_set1_ps(mul));
+  const __m512bh c = _mm512_cvtne2ps_pbh(_mm512_set1_ps(add), _mm512_set1_ps(add));
+  __m512 a0 = _mm512_set1_ps(0), a1 = _mm512_set1_ps(1), a2 = _mm512_set1_ps(2), a3 = _mm512_set1_ps(3);
+  __m512 a4 = _mm512_set1_ps(4), a5 = _mm512_set1_ps(5), a6 = _mm512_set1_ps(6), a7 = _mm512_set1_ps(7);
+  __m512 a8 = _mm512_set1_ps(8), a9 = _mm512_set1_ps(9), a10 = _mm512_set1_ps(10), a11 = _mm512_set1_ps(11);
+  static_assert(kAccumulators == 12, "dpbf16_kernel: one named register per accumulator");
+  for (int64_t i = 0; i < iters; ++i) {
+    a0 = _mm512_dpbf16_ps(a0, b, c);
+    a1 = _mm512_dpbf16_ps(a1, b, c);
+    a2 = _mm512_dpbf16_ps(a2, b, c);
+    a3 = _mm512_dpbf16_ps(a3, b, c);
+    a4 = _mm512_dpbf16_ps(a4, b, c);
+    a5 = _mm512_dpbf16_ps(a5, b, c);
+    a6 = _mm512_dpbf16_ps(a6, b, c);
+    a7 = _mm512_dpbf16_ps(a7, b, c);
+    a8 = _mm512_dpbf16_ps(a8, b, c);
+    a9 = _mm512_dpbf16_ps(a9, b, c);
+    a10 = _mm512_dpbf16_ps(a10, b, c);
+    a11 = _mm512_dpbf16_ps(a11, b, c);
+  }
+  __m512 s = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(a0, a1), _mm512_add_ps(a2, a3)),
+                           _mm512_add_ps(_mm512_add_ps(a4, a5), _mm512_add_ps(a6, a7)));
+  s = _mm512_add_ps(s, _mm512_add_ps(_mm512_add_ps(a8, a9), _mm512_add_ps(a10, a11)));
+  alignas(64) float out[16];
+  _mm512_store_ps(out, s);
+  float r = 0;
+  for (float v : out) r += v;
+  return r;
+}
+inline constexpr double kDpbf16FlopsPerIter = 4.0 * kAccumulators * 16;
+#else
+inline constexpr bool kHaveDpbf16 = false;
+#endif
+
+// GFLOP/s of `threads` threads each running `iters` rounds of `kernel` at once.
+template <class Kernel>
+inline double rate_run(Kernel kernel, double flops_per_iter, int threads, int64_t iters) {
   // mul < 1 keeps the accumulators bounded (they converge to add/(1-mul)), away from Inf and denormals.
   volatile float mul = 0.999999f, add = 1e-3f;
   float m = mul, a = add;
@@ -152,34 +193,31 @@ inline double fma_run(int threads, int64_t iters) {
   double t0 = now_seconds();
 #pragma omp parallel num_threads(threads)
   {
-    float r = fma_kernel(iters, m, a);
+    float r = kernel(iters, m, a);
 #pragma omp critical
     sink = sink + r;
   }
   double dt = now_seconds() - t0;
-  return kFlopsPerIter * static_cast<double>(iters) * threads / dt / 1e9;
+  return flops_per_iter * static_cast<double>(iters) * threads / dt / 1e9;
 }
 
-}  // namespace detail
+inline double fma_run(int threads, int64_t iters) { return rate_run(fma_kernel, kFlopsPerIter, threads, iters); }
 
-// Measured FMA peak of `threads` threads (GFLOP/s, fp32). All threads run
-// the FMA loop at once for ~0.5 s, cut into ~1 ms runs that each thread
-// times on its own; each thread's best run counts and the peak is their sum.
-// Timing per thread, not across a barrier, matters on a shared machine: a
-// run that was not preempted is easy to find for one thread, but for two
-// threads at once it may not come for seconds. A peak is a best case by
-// definition. Cached per thread count.
-inline double fma_peak_gflops(int threads) {
-  static std::map<int, double> cache;
-  auto it = cache.find(threads);
-  if (it != cache.end()) return it->second;
-  detail::fma_run(threads, int64_t{1} << 20);  // warm-up: wake the cores, spin up the OpenMP pool
+// Peak GFLOP/s of `threads` threads running `kernel`. All threads run it at
+// once for ~0.5 s, cut into ~1 ms runs that each thread times on its own;
+// each thread's best run counts and the peak is their sum. Timing per
+// thread, not across a barrier, matters on a shared machine: a run that was
+// not preempted is easy to find for one thread, but for two threads at once
+// it may not come for seconds. A peak is a best case by definition.
+template <class Kernel>
+inline double peak_gflops(Kernel kernel, double flops_per_iter, int threads) {
+  rate_run(kernel, flops_per_iter, threads, int64_t{1} << 20);  // warm-up: wake the cores, spin up the OpenMP pool
   // Calibrate: iterations for ~1 ms on one thread (shorter than a scheduler
   // time slice, so some runs fall between preemptions even on a busy machine).
   int64_t iters = 1 << 10;
   for (;;) {
     double t0 = now_seconds();
-    detail::fma_run(1, iters);
+    rate_run(kernel, flops_per_iter, 1, iters);
     double dt = now_seconds() - t0;
     if (dt > 5e-4) {
       iters = std::max<int64_t>(1, static_cast<int64_t>(static_cast<double>(iters) * 1e-3 / dt));
@@ -198,9 +236,9 @@ inline double fma_peak_gflops(int threads) {
     float r = 0;
     do {
       double t0 = now_seconds();
-      r += detail::fma_kernel(iters, mul, add);
+      r += kernel(iters, mul, add);
       double dt = now_seconds() - t0;
-      best = std::max(best, detail::kFlopsPerIter * static_cast<double>(iters) / dt / 1e9);
+      best = std::max(best, flops_per_iter * static_cast<double>(iters) / dt / 1e9);
     } while (now_seconds() < stop);
 #pragma omp critical
     {
@@ -208,8 +246,34 @@ inline double fma_peak_gflops(int threads) {
       sink = sink + r;
     }
   }
-  cache[threads] = total;
   return total;
+}
+
+}  // namespace detail
+
+// Measured FMA peak of `threads` threads (GFLOP/s, fp32), as
+// detail::peak_gflops measures it. Cached per thread count.
+inline double fma_peak_gflops(int threads) {
+  static std::map<int, double> cache;
+  auto it = cache.find(threads);
+  if (it == cache.end()) it = cache.emplace(threads, detail::peak_gflops(detail::fma_kernel, detail::kFlopsPerIter, threads)).first;
+  return it->second;
+}
+
+// Measured `vdpbf16ps` peak of `threads` threads (GFLOP/s, a bf16 product
+// and its fp32 add counted as 2 flops); 0 where the build has no AVX512-BF16.
+// Cached per thread count.
+inline double dpbf16_peak_gflops(int threads) {
+#if defined(__AVX512BF16__)
+  static std::map<int, double> cache;
+  auto it = cache.find(threads);
+  if (it == cache.end())
+    it = cache.emplace(threads, detail::peak_gflops(detail::dpbf16_kernel, detail::kDpbf16FlopsPerIter, threads)).first;
+  return it->second;
+#else
+  (void)threads;
+  return 0;
+#endif
 }
 
 namespace detail {
@@ -276,6 +340,7 @@ inline double triad_gbps(int threads) {
 struct Limits {
   bool fma = false;
   bool triad = false;
+  bool dpbf16 = false;  // the vdpbf16ps peak too, where the build has AVX512-BF16
 };
 
 inline void measure_limits(Limits which) {
@@ -288,6 +353,11 @@ inline void measure_limits(Limits which) {
       double p = fma_peak_gflops(t);
       benchmark::AddCustomContext(cat("fma_peak_gflops_", std::to_string(t), "t"), std::to_string(p));
       std::fprintf(stderr, "strata_bench: measured FMA peak, %d thread(s): %.1f GFLOP/s\n", t, p);
+    }
+    if (which.dpbf16 && detail::kHaveDpbf16) {
+      double p = dpbf16_peak_gflops(t);
+      benchmark::AddCustomContext(cat("dpbf16_peak_gflops_", std::to_string(t), "t"), std::to_string(p));
+      std::fprintf(stderr, "strata_bench: measured vdpbf16ps peak, %d thread(s): %.1f GFLOP/s\n", t, p);
     }
     if (which.triad) {
       double g = triad_gbps(t);

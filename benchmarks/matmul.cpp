@@ -64,6 +64,64 @@ void bm_gemm(benchmark::State& st, Shape3 s, int threads) {
   strata_bench::set_flops(st, flops(s), timer.seconds(), strata_bench::fma_peak_gflops(threads));
 }
 
+// The bf16 GEMM (fp32 accumulation) on op(A)·op(B) of the shape: operands
+// stored as float and rounded while packing (`stored16` false), or stored as
+// bfloat16. pct_peak is of the vdpbf16ps peak (of the FMA peak where the
+// build runs the rounding fallback).
+void bm_gemm_bf16(benchmark::State& st, bool ta, bool tb, Shape3 s, bool stored16, int threads) {
+  strata::set_num_threads(threads);
+  strata::Generator gen(1);
+  Tensor<float> a = strata::randn<float>(ta ? strata::Shape{s.k, s.m} : strata::Shape{s.m, s.k}, gen);
+  Tensor<float> b = strata::randn<float>(tb ? strata::Shape{s.n, s.k} : strata::Shape{s.k, s.n}, gen);
+  Tensor<strata::bfloat16> a16 = a.to<strata::bfloat16>(), b16 = b.to<strata::bfloat16>();
+  Tensor<float> c = strata::zeros<float>({s.m, s.n});
+  const int64_t lda = ta ? s.m : s.k, ldb = tb ? s.k : s.n;
+  auto run = [&] {
+    if (stored16)
+      strata::detail::gemm_bf16(ta, tb, s.m, s.n, s.k, 1.0f, a16.data(), lda, b16.data(), ldb, 0.0f, c.data(), s.n);
+    else
+      strata::detail::gemm_bf16(ta, tb, s.m, s.n, s.k, 1.0f, a.data(), lda, b.data(), ldb, 0.0f, c.data(), s.n);
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+  };
+  run();
+  const double seconds = strata_bench::timed_loop(st, run);
+  const double peak = strata_bench::dpbf16_peak_gflops(threads);
+  strata_bench::set_flops(st, flops(s), seconds, peak > 0 ? peak : strata_bench::fma_peak_gflops(threads));
+}
+
+// fp32 GEMM and bf16 GEMM (float operands) alternated within one loop, so
+// both see the same machine load: speedup is the median of the per-pair
+// ratios fp32 time / bf16 time, speedup_best that of their fastest calls.
+void bm_bf16_speedup(benchmark::State& st, bool ta, bool tb, Shape3 s, int threads) {
+  strata::set_num_threads(threads);
+  strata::Generator gen(1);
+  Tensor<float> a = strata::randn<float>(ta ? strata::Shape{s.k, s.m} : strata::Shape{s.m, s.k}, gen);
+  Tensor<float> b = strata::randn<float>(tb ? strata::Shape{s.n, s.k} : strata::Shape{s.k, s.n}, gen);
+  Tensor<float> c = strata::zeros<float>({s.m, s.n});
+  const int64_t lda = ta ? s.m : s.k, ldb = tb ? s.k : s.n;
+  std::vector<double> ratios;
+  double best32 = 1e300, best16 = 1e300;
+  for (auto _ : st) {
+    double t0 = strata_bench::now_seconds();
+    strata::detail::gemm<float>(ta, tb, s.m, s.n, s.k, 1.0f, a.data(), lda, b.data(), ldb, 0.0f, c.data(), s.n);
+    benchmark::ClobberMemory();
+    double t1 = strata_bench::now_seconds();
+    strata::detail::gemm_bf16(ta, tb, s.m, s.n, s.k, 1.0f, a.data(), lda, b.data(), ldb, 0.0f, c.data(), s.n);
+    benchmark::ClobberMemory();
+    double t2 = strata_bench::now_seconds();
+    best32 = std::min(best32, t1 - t0);
+    best16 = std::min(best16, t2 - t1);
+    ratios.push_back((t1 - t0) / (t2 - t1));
+  }
+  std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
+  st.counters["speedup"] = ratios[ratios.size() / 2];
+  st.counters["speedup_best"] = best32 / best16;
+  st.counters["bf16_pct_peak_best"] = strata_bench::dpbf16_peak_gflops(threads) > 0
+                                          ? 100.0 * flops(s) / best16 / 1e9 / strata_bench::dpbf16_peak_gflops(threads)
+                                          : 0.0;
+}
+
 using EigenMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 // Eigen's product C = A·B on row-major matrices, Eigen's threads set to
@@ -250,6 +308,19 @@ const bool registered = [] {
       benchmark::RegisterBenchmark(strata_bench::cat("Eigen", suffix).c_str(), bm_eigen, s, t)
           ->UseRealTime()
           ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("GemmBf16", suffix).c_str(), bm_gemm_bf16, false, false, s,
+                                   false, t)
+          ->UseRealTime()
+          ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("GemmBf16Stored", suffix).c_str(), bm_gemm_bf16, false, false,
+                                   s, true, t)
+          ->UseRealTime()
+          ->Unit(benchmark::kMicrosecond);
+      benchmark::RegisterBenchmark(strata_bench::cat("Bf16OverF32", suffix).c_str(), bm_bf16_speedup, false, false,
+                                   s, t)
+          ->UseRealTime()
+          ->MinTime(1.0)
+          ->Unit(benchmark::kMicrosecond);
       benchmark::RegisterBenchmark(strata_bench::cat("MatmulOverGemm", suffix).c_str(), bm_overhead, s, t)
           ->UseRealTime()
           ->MinTime(1.0)
@@ -269,6 +340,15 @@ const bool registered = [] {
             ->Unit(benchmark::kMicrosecond);
         benchmark::RegisterBenchmark(strata_bench::cat("EigenLinear", suffix).c_str(), bm_eigen_linear, g, t)
             ->UseRealTime()
+            ->Unit(benchmark::kMicrosecond);
+        benchmark::RegisterBenchmark(strata_bench::cat("GemmBf16Linear", suffix).c_str(), bm_gemm_bf16, g.ta, g.tb,
+                                     g.s, false, t)
+            ->UseRealTime()
+            ->Unit(benchmark::kMicrosecond);
+        benchmark::RegisterBenchmark(strata_bench::cat("Bf16OverF32Linear", suffix).c_str(), bm_bf16_speedup, g.ta,
+                                     g.tb, g.s, t)
+            ->UseRealTime()
+            ->MinTime(1.0)
             ->Unit(benchmark::kMicrosecond);
       }
     }
@@ -292,4 +372,4 @@ const bool registered = [] {
 
 }  // namespace
 
-STRATA_BENCH_MAIN(.fma = true)
+STRATA_BENCH_MAIN(.fma = true, .triad = false, .dpbf16 = true)

@@ -186,7 +186,7 @@ set(STRATA_TESTS
   "test_attention|unit,simd|unit/test_attention.cpp"
   "test_attention_gradcheck|gradcheck,simd|unit/test_attention_gradcheck.cpp"
   "test_attention_packed|unit,simd|unit/test_attention_packed.cpp"
-  "test_gemm|unit,simd|unit/test_gemm.cpp"
+  "test_gemm|unit,simd|unit/test_gemm.cpp,unit/test_gemm_bf16.cpp"
   "test_sparse|unit|unit/test_sparse.cpp|strata::sparse"
   # GeoLAM example code (examples/geolam/, linked as geolam::common), in two unity groups
   "test_geolam|unit|geolam/test_world.cpp+geolam/test_render.cpp+geolam/test_robot.cpp+geolam/test_dataset.cpp+geolam/test_calibration.cpp+geolam/test_teacher.cpp+geolam/test_gfm.cpp+geolam/test_lam.cpp${_geolam_extra_0},geolam/test_wam_data.cpp+geolam/test_frame_autoencoder.cpp+geolam/test_wam_model.cpp+geolam/test_wam_policy.cpp+geolam/test_wam_train_data.cpp+geolam/test_wam_cache.cpp+geolam/test_paired_difference.cpp+geolam/test_state_model.cpp+geolam/test_confounder_pairs.cpp${_geolam_extra_1}|${_geolam_libs}"

@@ -5,7 +5,9 @@
 ///
 /// fp32 on AVX2/AVX-512 builds runs Strata's own packed, register-blocked
 /// micro-kernel (gemm_kernels.hpp) in the BLIS/GotoBLAS loop nest; double,
-/// bfloat16, the portable build and matrix-vector shapes run Eigen. Either
+/// the portable build and matrix-vector shapes run Eigen. gemm_bf16 (bf16
+/// operands, fp32 accumulation) runs the same loop nest with the
+/// `vdpbf16ps` micro-kernel of gemm_bf16_kernels.hpp on AVX512-BF16. Either
 /// way C is cut into blocks whose sizes depend on (m, n, k) only, spread over
 /// the threads, and K is never split across threads, so results are bitwise
 /// the same for any thread count.
@@ -17,8 +19,10 @@
 #include <memory>
 #include <new>
 #include <type_traits>
+#include <vector>
 
 #include "../core/parallel.hpp"
+#include "gemm_bf16_kernels.hpp"
 #include "gemm_kernels.hpp"
 
 namespace strata::detail {
@@ -108,22 +112,24 @@ inline int64_t block_step(int64_t len, int64_t max, int64_t unit) {
 class PackBuffer {
  public:
   // nullptr if the memory cannot be had (the caller is inside a parallel region).
-  float* get(int64_t floats) noexcept {
-    if (floats > capacity_) {
+  template <class T>
+  T* get(int64_t count) noexcept {
+    const auto bytes = static_cast<std::size_t>(count) * sizeof(T);
+    if (bytes > capacity_) {
       void* p = nullptr;
-      if (posix_memalign(&p, 64, static_cast<std::size_t>(floats) * sizeof(float)) != 0) return nullptr;
-      data_.reset(static_cast<float*>(p));
-      capacity_ = floats;
+      if (posix_memalign(&p, 64, bytes) != 0) return nullptr;
+      data_.reset(p);
+      capacity_ = bytes;
     }
-    return data_.get();
+    return static_cast<T*>(data_.get());
   }
 
  private:
   struct Free {
-    void operator()(float* p) const noexcept { std::free(p); }
+    void operator()(void* p) const noexcept { std::free(p); }
   };
-  std::unique_ptr<float, Free> data_;
-  int64_t capacity_ = 0;
+  std::unique_ptr<void, Free> data_;
+  std::size_t capacity_ = 0;
 };
 
 struct PackBuffers {
@@ -134,15 +140,58 @@ inline PackBuffers& pack_buffers() {
   return buffers;
 }
 
-// op(B)[pc.., jc..] (kc×nc) into kNR-column panels at dst, panel j at + j·kc.
-inline void pack_b_block(bool trans_b, const float* b, int64_t ldb, int64_t pc, int64_t kc, int64_t jc, int64_t nc,
-                         float* dst) noexcept {
+// What the loop nest below packs and multiplies: a panel holds one Packed
+// word per k step (fp32: one float of one k; bf16: a pair of k), and K
+// blocks start at multiples of kKUnit.
+struct F32Kernel {
+  using Packed = float;
+  static constexpr int64_t kKC = Isa::kKC;
+  static constexpr int64_t kKUnit = 1;
+  static constexpr int64_t steps(int64_t kc) { return kc; }
+  template <int width>
+  static void rows(const float* src, int64_t ld, int64_t count, int64_t kc, float* dst) {
+    pack_rows<width>(src, ld, count, kc, dst);
+  }
+  template <int width>
+  static void transpose(const float* src, int64_t ld, int valid, int64_t kc, float* dst) {
+    pack_transpose<width>(src, ld, valid, kc, dst);
+  }
+  static MicroTile tile(int rows, int cols) {
+    return rows == kMR && cols == kNR ? &micro_tile<kMR, Isa::kNV> : micro_tile_for(rows, cols > kLanes ? 2 : 1);
+  }
+};
+
+#if defined(STRATA_GEMM_PACKED_BF16)
+struct Bf16Kernel {
+  using Packed = gemm_pairs::Pair;
+  static constexpr int64_t kKC = gemm_pairs::kKC;
+  static constexpr int64_t kKUnit = 2;  // a pair never straddles two K blocks
+  static constexpr int64_t steps(int64_t kc) { return gemm_pairs::pairs_of(kc); }
+  template <int width, class T>
+  static void rows(const T* src, int64_t ld, int64_t count, int64_t kc, Packed* dst) {
+    gemm_pairs::pack_rows<width>(src, ld, count, kc, dst);
+  }
+  template <int width, class T>
+  static void transpose(const T* src, int64_t ld, int valid, int64_t kc, Packed* dst) {
+    gemm_pairs::pack_transpose<width>(src, ld, valid, kc, dst);
+  }
+  static gemm_pairs::MicroTile tile(int rows, int cols) {
+    return rows == kMR && cols == kNR ? &gemm_pairs::micro_tile<kMR, 2>
+                                      : gemm_pairs::micro_tile_for(rows, cols > kLanes ? 2 : 1);
+  }
+};
+#endif
+
+// op(B)[pc.., jc..] (kc×nc) into kNR-column panels at dst, panel j at + j·steps(kc).
+template <class K, class TB>
+void pack_b_block(bool trans_b, const TB* b, int64_t ldb, int64_t pc, int64_t kc, int64_t jc, int64_t nc,
+                  typename K::Packed* dst) noexcept {
   if (trans_b) {
     for (int64_t j = 0; j < nc; j += kNR)
-      pack_transpose<kNR>(b + (jc + j) * ldb + pc, ldb, static_cast<int>(std::min<int64_t>(kNR, nc - j)), kc,
-                          dst + j * kc);
+      K::template transpose<kNR>(b + (jc + j) * ldb + pc, ldb, static_cast<int>(std::min<int64_t>(kNR, nc - j)), kc,
+                                 dst + j * K::steps(kc));
   } else {
-    pack_rows<kNR>(b + pc * ldb + jc, ldb, nc, kc, dst);
+    K::template rows<kNR>(b + pc * ldb + jc, ldb, nc, kc, dst);
   }
 }
 
@@ -158,31 +207,32 @@ inline void pack_b_block(bool trans_b, const float* b, int64_t ldb, int64_t pc, 
 // column block and kept for the others; one stored plain is packed just
 // before its first use, so the kernel finds it in L1. Returns false when the
 // pack buffers cannot be allocated (C is then partly written).
-inline bool task(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
-                 int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) noexcept {
-  const int64_t kc_step = block_step(k, Isa::kKC, 1);
+template <class K, class TA, class TB>
+bool task(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const TA* a, int64_t lda,
+          const TB* b, int64_t ldb, float beta, float* c, int64_t ldc) noexcept {
+  using P = typename K::Packed;
+  const int64_t kc_step = block_step(k, K::kKC, K::kKUnit);
   const int64_t nc_step = block_step(n, Isa::kNC, kNR);
+  const int64_t words = K::steps(kc_step);
   PackBuffers& bufs = pack_buffers();
-  float* ap = bufs.a.get(gemm_round_up(m, kMR) * kc_step + kPackSlack);
-  float* bp = bufs.b.get(gemm_round_up(std::min(n, nc_step), kNR) * kc_step + kPackSlack);
+  P* ap = bufs.a.get<P>(gemm_round_up(m, kMR) * words + kPackSlack);
+  P* bp = bufs.b.get<P>(gemm_round_up(std::min(n, nc_step), kNR) * words + kPackSlack);
   if (!ap || !bp) return false;
-  const MicroTile full_tile = &micro_tile<kMR, Isa::kNV>;
   for (int64_t pc = 0; pc < k; pc += kc_step) {
-    const int64_t kc = std::min(kc_step, k - pc);
+    const int64_t kc = std::min(kc_step, k - pc), steps = K::steps(kc);
     const float beta_k = pc == 0 ? beta : 1.0f;  // later K blocks add to C
     for (int64_t jc = 0; jc < n; jc += nc_step) {
       const int64_t nc = std::min(nc_step, n - jc);
-      pack_b_block(trans_b, b, ldb, pc, kc, jc, nc, bp);
-      if (jc == 0 && trans_a) pack_rows<kMR>(a + pc * lda, lda, m, kc, ap);
+      pack_b_block<K>(trans_b, b, ldb, pc, kc, jc, nc, bp);
+      if (jc == 0 && trans_a) K::template rows<kMR>(a + pc * lda, lda, m, kc, ap);
       for (int64_t i = 0; i < m; i += kMR) {
         const int rows = static_cast<int>(std::min<int64_t>(kMR, m - i));
-        float* api = ap + i * kc;
-        if (jc == 0 && !trans_a) pack_transpose<kMR>(a + i * lda + pc, lda, rows, kc, api);
+        P* api = ap + i * steps;
+        if (jc == 0 && !trans_a) K::template transpose<kMR>(a + i * lda + pc, lda, rows, kc, api);
         float* ci = c + i * ldc + jc;
         for (int64_t j = 0; j < nc; j += kNR) {
           const int cols = static_cast<int>(std::min<int64_t>(kNR, nc - j));
-          MicroTile tile = rows == kMR && cols == kNR ? full_tile : micro_tile_for(rows, cols > kLanes ? 2 : 1);
-          tile(kc, api, bp + j * kc, ci + j, ldc, cols, alpha, beta_k);
+          K::tile(rows, cols)(steps, api, bp + j * steps, ci + j, ldc, cols, alpha, beta_k);
         }
       }
     }
@@ -209,21 +259,22 @@ inline bool split_k(int64_t m, int64_t n, int64_t k) {
 // C = alpha·op(A)·op(B) + beta·C as two K parts: the first into C, the
 // second into a scratch product added to C afterwards, so the sum is taken
 // in the same order whatever the thread count.
-inline void gemm_split_k(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
-                         int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+template <class K, class TA, class TB>
+void gemm_split_k(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const TA* a, int64_t lda,
+                  const TB* b, int64_t ldb, float beta, float* c, int64_t ldc) {
   const int64_t k0 = gemm_round_up(gemm_ceil_div(k, 2), kLanes);
-  const float* a1 = trans_a ? a + k0 * lda : a + k0;  // op(A) columns k0.., op(B) rows k0..
-  const float* b1 = trans_b ? b + k0 : b + k0 * ldb;
+  const TA* a1 = trans_a ? a + k0 * lda : a + k0;  // op(A) columns k0.., op(B) rows k0..
+  const TB* b1 = trans_b ? b + k0 : b + k0 * ldb;
   float* upper = nullptr;  // the second part's product [m, n], in the buffer of the thread that made it
   std::atomic<bool> failed{false};
   parallel_for(2, 1, [&](int64_t lo, int64_t hi) {
     for (int64_t t = lo; t < hi; ++t) {
       bool ok;
       if (t == 0) {
-        ok = task(trans_a, trans_b, m, n, k0, alpha, a, lda, b, ldb, beta, c, ldc);
+        ok = task<K>(trans_a, trans_b, m, n, k0, alpha, a, lda, b, ldb, beta, c, ldc);
       } else {
-        float* p = pack_buffers().c.get(m * n);
-        ok = p && task(trans_a, trans_b, m, n, k - k0, alpha, a1, lda, b1, ldb, 0.0f, p, n);
+        float* p = pack_buffers().c.get<float>(m * n);
+        ok = p && task<K>(trans_a, trans_b, m, n, k - k0, alpha, a1, lda, b1, ldb, 0.0f, p, n);
         upper = p;
       }
       if (!ok) failed.store(true, std::memory_order_relaxed);
@@ -236,10 +287,11 @@ inline void gemm_split_k(bool trans_a, bool trans_b, int64_t m, int64_t n, int64
   });
 }
 
-inline void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const float* a,
-                 int64_t lda, const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+template <class K, class TA, class TB>
+void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const TA* a, int64_t lda,
+          const TB* b, int64_t ldb, float beta, float* c, int64_t ldc) {
   if (k == 0 || alpha == 0.0f) return scale(m, n, beta, c, ldc);
-  if (split_k(m, n, k)) return gemm_split_k(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+  if (split_k(m, n, k)) return gemm_split_k<K>(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
   GemmBlocks bl = blocks(m, n, k);
   int64_t mb = gemm_ceil_div(m, bl.bm), nb = gemm_ceil_div(n, bl.bn);
   std::atomic<bool> failed{false};
@@ -247,9 +299,9 @@ inline void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, fl
     for (int64_t t = lo; t < hi; ++t) {
       int64_t i0 = (t / nb) * bl.bm, j0 = (t % nb) * bl.bn;
       int64_t bm = std::min(bl.bm, m - i0), bn = std::min(bl.bn, n - j0);
-      const float* pa = trans_a ? a + i0 : a + i0 * lda;
-      const float* pb = trans_b ? b + j0 * ldb : b + j0;
-      if (!task(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc))
+      const TA* pa = trans_a ? a + i0 : a + i0 * lda;
+      const TB* pb = trans_b ? b + j0 * ldb : b + j0;
+      if (!task<K>(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc))
         failed.store(true, std::memory_order_relaxed);
     }
   });
@@ -283,7 +335,7 @@ void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, 
 #if defined(STRATA_GEMM_PACKED_F32)
   if constexpr (std::is_same_v<T, float>)
     if (gemm_f32::use_packed(m, n))
-      return gemm_f32::gemm(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+      return gemm_f32::gemm<gemm_f32::F32Kernel>(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
 #endif
   GemmBlocks bl = eigen_gemm_blocks(m, n, k);
   int64_t mb = gemm_ceil_div(m, bl.bm), nb = gemm_ceil_div(n, bl.bn);
@@ -296,6 +348,46 @@ void gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, T alpha, 
       gemm_block(trans_a, trans_b, bm, bn, k, alpha, pa, lda, pb, ldb, beta, c + i0 * ldc + j0, ldc);
     }
   });
+}
+
+// rows×cols of src (row stride ld), each element rounded to the nearest
+// bfloat16 (ties to even) and widened back, stored densely.
+template <class T>
+std::vector<float> bf16_rounded(const T* src, int64_t rows, int64_t cols, int64_t ld) {
+  std::vector<float> out(static_cast<std::size_t>(rows * cols));
+  for (int64_t i = 0; i < rows; ++i)
+    for (int64_t j = 0; j < cols; ++j)
+      out[static_cast<std::size_t>(i * cols + j)] =
+          static_cast<float>(Eigen::bfloat16(static_cast<float>(src[i * ld + j])));
+  return out;
+}
+
+// Row-major C[m,n] = alpha·bf16(op(A))·bf16(op(B)) + beta·C in fp32, where
+// bf16() rounds each element to the nearest bfloat16, ties to even (exact
+// for bfloat16 operands). TA, TB: float or bfloat16. The products of
+// rounded elements are exact in fp32; they are summed in fp32.
+//
+// On AVX512-BF16 (STRATA_GEMM_PACKED_BF16) the operands are rounded while
+// packing and multiplied by `vdpbf16ps` in the blocks and thread split of
+// the fp32 GEMM (bitwise the same for any thread count). Elsewhere, and for
+// matrix-vector shapes, rounded fp32 copies go through gemm<float>: the same
+// products, summed one k at a time instead of in pairs, with subnormals kept
+// (vdpbf16ps flushes them); both are within the bound of an fp32 sum of k
+// exact products. Throws std::bad_alloc as gemm.
+template <class TA, class TB>
+void gemm_bf16(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, float alpha, const TA* a, int64_t lda,
+               const TB* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+  static_assert((std::is_same_v<TA, float> || std::is_same_v<TA, Eigen::bfloat16>) &&
+                    (std::is_same_v<TB, float> || std::is_same_v<TB, Eigen::bfloat16>),
+                "gemm_bf16: operands are float or bfloat16");
+  if (m <= 0 || n <= 0) return;
+#if defined(STRATA_GEMM_PACKED_BF16)
+  if (gemm_f32::use_packed(m, n))
+    return gemm_f32::gemm<gemm_f32::Bf16Kernel>(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+#endif
+  const std::vector<float> ra = trans_a ? bf16_rounded(a, k, m, lda) : bf16_rounded(a, m, k, lda);
+  const std::vector<float> rb = trans_b ? bf16_rounded(b, n, k, ldb) : bf16_rounded(b, k, n, ldb);
+  gemm<float>(trans_a, trans_b, m, n, k, alpha, ra.data(), trans_a ? m : k, rb.data(), trans_b ? k : n, beta, c, ldc);
 }
 
 }  // namespace strata::detail

@@ -218,41 +218,12 @@ inline void pack_transpose(const float* src, int64_t ld, int valid, int64_t kc, 
   }
 }
 
-// C[R×nr] = alpha·Ap·Bp + beta·C, with Ap an kMR-row panel (its first R rows
-// used) and Bp an kNR-column panel, kc steps each; nr <= NV·kLanes columns
-// are written. beta == 0 does not read C.
+// C[R×nr] = alpha·acc + beta·C, one rounding per element (beta·C is exact for
+// beta = 1); nr <= NV·kLanes columns are written. beta == 0 does not read C.
+// The write-back of every packed micro-kernel (fp32 and bf16).
 template <int R, int NV>
-inline void micro_tile(int64_t kc, const float* ap, const float* bp, float* c, int64_t ldc, int nr, float alpha,
-                       float beta) {
+inline void store_tile(typename Isa::V (&acc)[R][NV], float* c, int64_t ldc, int nr, float alpha, float beta) {
   using V = typename Isa::V;
-  // C is read (or written) only after the kc steps: fetching its lines now
-  // hides the miss behind the FMAs (measured +3 % on 1024³).
-#pragma GCC unroll 16
-  for (int i = 0; i < R; ++i) {
-    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc), _MM_HINT_T0);
-    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + nr - 1), _MM_HINT_T0);
-  }
-  V acc[R][NV];
-#pragma GCC unroll 16
-  for (int i = 0; i < R; ++i)
-#pragma GCC unroll 4
-    for (int v = 0; v < NV; ++v) acc[i][v] = Isa::zero();
-  // Unrolled twice: measured 5 % faster than once or four times (14×32, GCC 12).
-#pragma GCC unroll 2
-  for (int64_t p = 0; p < kc; ++p) {
-    V b[NV];
-#pragma GCC unroll 4
-    for (int v = 0; v < NV; ++v) b[v] = Isa::load(bp + v * kLanes);
-#pragma GCC unroll 16
-    for (int i = 0; i < R; ++i) {
-      V a = Isa::broadcast(ap + i);
-#pragma GCC unroll 4
-      for (int v = 0; v < NV; ++v) acc[i][v] = Isa::fma(a, b[v], acc[i][v]);
-    }
-    ap += kMR;
-    bp += kNR;
-  }
-  // One rounding into C: alpha·acc + beta·C (beta·C is exact for beta = 1).
   const V va = Isa::set1(alpha), vb = Isa::set1(beta);
   const bool full = nr == NV * kLanes;
 #pragma GCC unroll 16
@@ -274,6 +245,48 @@ inline void micro_tile(int64_t kc, const float* ap, const float* bp, float* c, i
       }
     }
   }
+}
+
+// C is read (or written) only after the k steps: fetching its lines first
+// hides the miss behind the FMAs (measured +3 % on 1024³).
+template <int R>
+inline void prefetch_tile(const float* c, int64_t ldc, int nr) {
+#pragma GCC unroll 16
+  for (int i = 0; i < R; ++i) {
+    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + nr - 1), _MM_HINT_T0);
+  }
+}
+
+// C[R×nr] = alpha·Ap·Bp + beta·C, with Ap an kMR-row panel (its first R rows
+// used) and Bp an kNR-column panel, kc steps each; nr <= NV·kLanes columns
+// are written. beta == 0 does not read C.
+template <int R, int NV>
+inline void micro_tile(int64_t kc, const float* ap, const float* bp, float* c, int64_t ldc, int nr, float alpha,
+                       float beta) {
+  using V = typename Isa::V;
+  prefetch_tile<R>(c, ldc, nr);
+  V acc[R][NV];
+#pragma GCC unroll 16
+  for (int i = 0; i < R; ++i)
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) acc[i][v] = Isa::zero();
+  // Unrolled twice: measured 5 % faster than once or four times (14×32, GCC 12).
+#pragma GCC unroll 2
+  for (int64_t p = 0; p < kc; ++p) {
+    V b[NV];
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) b[v] = Isa::load(bp + v * kLanes);
+#pragma GCC unroll 16
+    for (int i = 0; i < R; ++i) {
+      V a = Isa::broadcast(ap + i);
+#pragma GCC unroll 4
+      for (int v = 0; v < NV; ++v) acc[i][v] = Isa::fma(a, b[v], acc[i][v]);
+    }
+    ap += kMR;
+    bp += kNR;
+  }
+  store_tile<R, NV>(acc, c, ldc, nr, alpha, beta);
 }
 
 using MicroTile = void (*)(int64_t, const float*, const float*, float*, int64_t, int, float, float);
