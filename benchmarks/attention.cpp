@@ -10,9 +10,17 @@
 // extra_MiB is the peak of tensor memory one call allocates beyond its
 // inputs (output, saved tensors, gradients, scratch): O(N) for flash,
 // O(N²) for reference.
+//
+// AttentionBf16OverF32/<pass>/N:<n>/D:<d>: flash in fp32 and under bf16
+// autocast (tile products in bf16, fp32 accumulation and softmax) alternated
+// in one loop: speedup is the median of the per-pair ratios, bf16_GFLOP/s the
+// bf16 calls' rate and bf16_pct_peak that over the vdpbf16ps peak.
 #include <strata/strata.hpp>
 
+#include <algorithm>
+
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "bench_common.hpp"
@@ -86,7 +94,57 @@ void bm_attention(benchmark::State& st, strata::AttentionImpl impl, Mask mask, b
   }
 }
 
+void bm_bf16_speedup(benchmark::State& st, bool backward, int64_t n, int64_t d) {
+  strata::set_num_threads(kThreads);
+  strata::Generator gen(1);
+  Tensor<float> q = strata::randn<float>({kB, kH, n, d}, gen);
+  Tensor<float> k = strata::randn<float>({kB, kH, n, d}, gen);
+  Tensor<float> v = strata::randn<float>({kB, kH, n, d}, gen);
+  Tensor<float> g = strata::randn<float>({kB, kH, n, d}, gen);
+  if (backward) q.requires_grad_(), k.requires_grad_(), v.requires_grad_();
+  auto once = [&](strata::Precision p) {
+    const strata::AutocastGuard autocast(p);
+    Tensor<float> out = strata::scaled_dot_product_attention(q, k, v);
+    if (backward) {
+      out.backward(g);
+      q.zero_grad(), k.zero_grad(), v.zero_grad();
+    }
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  };
+  once(strata::Precision::fp32);
+  once(strata::Precision::bf16);
+  std::vector<double> ratios;
+  double best16 = 1e300;
+  for (auto _ : st) {
+    const double t0 = strata_bench::now_seconds();
+    once(strata::Precision::fp32);
+    const double t1 = strata_bench::now_seconds();
+    once(strata::Precision::bf16);
+    const double t2 = strata_bench::now_seconds();
+    ratios.push_back((t1 - t0) / (t2 - t1));
+    best16 = std::min(best16, t2 - t1);
+  }
+  std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
+  const double fwd = 4.0 * static_cast<double>(kB * kH) * static_cast<double>(n) * static_cast<double>(n) *
+                     static_cast<double>(d);
+  const double gflops = (backward ? 3.5 * fwd : fwd) / best16 / 1e9;
+  st.counters["speedup"] = ratios[ratios.size() / 2];
+  st.counters["bf16_GFLOP/s"] = gflops;
+  if (const double peak = strata_bench::dpbf16_peak_gflops(kThreads); peak > 0)
+    st.counters["bf16_pct_peak"] = 100.0 * gflops / peak;
+}
+
 int register_all() {
+  for (bool bwd : {false, true})
+    for (auto [n, d] : {std::pair<int64_t, int64_t>{1024, 64}, {128, 32}, {256, 32}, {1024, 32}}) {
+      std::string name = std::string("AttentionBf16OverF32/") + (bwd ? "fwd_bwd" : "fwd") +
+                         "/none/N:" + std::to_string(n) + "/D:" + std::to_string(d);
+      benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& st) { bm_bf16_speedup(st, bwd, n, d); })
+          ->UseRealTime()
+          ->MinTime(1.0)
+          ->Unit(benchmark::kMillisecond);
+    }
   for (strata::AttentionImpl impl : {strata::AttentionImpl::flash, strata::AttentionImpl::reference})
     for (bool bwd : {false, true})
       for (Mask mask : {Mask::none, Mask::causal, Mask::group})
@@ -107,4 +165,4 @@ const int registered = register_all();
 
 }  // namespace
 
-STRATA_BENCH_MAIN(true, false)
+STRATA_BENCH_MAIN(.fma = true, .triad = false, .dpbf16 = true)

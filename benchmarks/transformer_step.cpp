@@ -7,6 +7,10 @@
 // because its CPU time stays meaningful on a loaded machine (one thread has
 // no barrier to wait at for a preempted partner).
 //
+// TransformerStep/strata/bf16 runs the same step under bf16 autocast
+// (ops/autocast.hpp: the projections and MLP in bf16 with fp32 accumulation;
+// attention, norms, loss and AdamW in fp32).
+//
 // Counters: ms_per_step, extra_MiB (peak tensor memory of a step beyond the
 // parameters, optimizer state and data: activations, gradients, scratch).
 // Before the first measurement of each thread count the binary prints the
@@ -41,8 +45,9 @@ void print_profile_once(int threads, const step::Encoder& model, strata::optim::
   std::cout << std::flush;
 }
 
-void bm_transformer_step(benchmark::State& st, int threads) {
+void bm_transformer_step(benchmark::State& st, int threads, strata::Precision precision) {
   strata::set_num_threads(threads);
+  const strata::AutocastGuard autocast(precision);
   strata::Generator gen(1);
   step::Encoder model(gen);
   strata::optim::AdamWOptions o;
@@ -60,7 +65,7 @@ void bm_transformer_step(benchmark::State& st, int threads) {
     st.SkipWithError("transformer_step: the loss did not decrease during warm-up");
     return;
   }
-  print_profile_once(threads, model, opt, x, target);
+  if (precision == strata::Precision::fp32) print_profile_once(threads, model, opt, x, target);
   const double extra_mib = strata_bench::strata_extra_mib([&] { step::train_step(model, opt, x, target); });
   const double seconds =
       strata_bench::timed_loop(st, [&] { benchmark::DoNotOptimize(step::train_step(model, opt, x, target)); });
@@ -72,9 +77,16 @@ void bm_transformer_step(benchmark::State& st, int threads) {
 int register_all() {
   for (int threads : {step::kThreads, 1})
     benchmark::RegisterBenchmark(strata_bench::cat("TransformerStep/strata/threads:", std::to_string(threads)).c_str(),
-                                 [threads](benchmark::State& st) { bm_transformer_step(st, threads); })
+                                 [threads](benchmark::State& st) {
+                                   bm_transformer_step(st, threads, strata::Precision::fp32);
+                                 })
         ->UseRealTime()
         ->Unit(benchmark::kMillisecond);
+  benchmark::RegisterBenchmark(
+      strata_bench::cat("TransformerStep/strata/bf16/threads:", std::to_string(step::kThreads)).c_str(),
+      [](benchmark::State& st) { bm_transformer_step(st, step::kThreads, strata::Precision::bf16); })
+      ->UseRealTime()
+      ->Unit(benchmark::kMillisecond);
   return 0;
 }
 const int registered = register_all();

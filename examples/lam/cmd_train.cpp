@@ -17,6 +17,7 @@
 #include "geolam/cli/cli_checks.hpp"
 #include "geolam/cli/commands.hpp"
 #include "geolam/cli/mpi_launch.hpp"
+#include "geolam/cli/precision_option.hpp"
 #include "geolam/lam/lam_trainer.hpp"
 
 namespace {
@@ -157,6 +158,7 @@ const geolam::cli::RegisterCommand register_train{10, [](CLI::App& app) {
                   "backward goes on")
       ->check(geolam::cli::positive_real())
       ->capture_default_str();
+  geolam::cli::add_precision_option(sub, o.precision);
   sub->add_flag("--no-progress", args->no_progress, "No progress bar");
   sub->add_flag("--untrained", args->untrained,
                 "Do not train: save the random initialization as checkpoint and encoder (the ablation's random-IDM "

@@ -17,6 +17,7 @@
 
 #include "geolam/cli/cli_checks.hpp"
 #include "geolam/cli/mpi_launch.hpp"
+#include "geolam/cli/precision_option.hpp"
 #include "geolam/gfm/gfm_trainer.hpp"
 
 namespace {
@@ -78,6 +79,7 @@ int main(int argc, char** argv) {
   app.add_flag("--fixed-global-batch", a.ranks.fixed_global_batch,
                "Under mpirun -np N: --batch is the global batch, each rank drawing batch / N frames (by default each "
                "rank draws --batch frames, so the global batch is N x --batch)");
+  geolam::cli::add_precision_option(&app, a.precision);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

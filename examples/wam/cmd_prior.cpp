@@ -20,6 +20,7 @@
 #include "geolam/common/output_path.hpp"
 #include "geolam/wam/feature_cache.hpp"
 #include "geolam/wam/video_prior.hpp"
+#include "geolam/cli/precision_option.hpp"
 #include "wam_cli.hpp"
 
 namespace {
@@ -28,6 +29,7 @@ struct PriorArgs {
   std::string cache, out, preset = "tiny", config;
   geolam::VideoPriorOptions o;
   std::optional<int64_t> steps;
+  strata::Precision precision = strata::Precision::fp32;
   geolam::cli::RunFlags run;
 };
 
@@ -45,13 +47,12 @@ void run_prior(PriorArgs a) {
   const geolam::FeatureCache& cache = *loaded;
   say << kWamProgram << " prior: preset " << a.preset << " (video width " << cfg.video_width << ", depth "
             << cfg.video_depth << "), " << a.o.steps << " steps of " << a.o.batch << " clips, "
-            << strata::get_num_threads() << " threads" << (ranks.size() > 1 ? " per rank, " + std::to_string(ranks.size()) + " ranks" : std::string())
+            << strata::precision_name(a.precision) << ", " << strata::get_num_threads() << " threads" << (ranks.size() > 1 ? " per rank, " + std::to_string(ranks.size()) + " ranks" : std::string())
             << "; cache " << cache.hash() << "\n";
   geolam::VideoPriorResult r;
-  mpi.run([&] {
-    r = geolam::train_video_prior(cache, cfg, a.o, a.out, {},
-                                  a.run.loop(std::string(kWamProgram) + " prior", "prior"), ranks);
-  });
+  strata::train::LoopOptions loop = a.run.loop(std::string(kWamProgram) + " prior", "prior");
+  loop.precision = a.precision;
+  mpi.run([&] { r = geolam::train_video_prior(cache, cfg, a.o, a.out, {}, std::move(loop), ranks); });
   if (!ranks.rank().is_main()) return;
   if (const std::string cost = ranks.summary(); !cost.empty()) say << kWamProgram << " prior: " << cost << "\n";
   std::cout << "video prior: " << r.steps << " steps in " << r.seconds << " s, L_vid " << r.loss_head
@@ -100,6 +101,7 @@ const geolam::cli::RegisterCommand register_prior{30, [](CLI::App& app) {
       ->check(unsigned_integer())
       ->capture_default_str();
   geolam::cli::add_clip_flags(sub, o.spec, /*future_only=*/true);
+  geolam::cli::add_precision_option(sub, args->precision);
   args->run.add_to(sub);
   sub->callback([args] { run_prior(*args); });
 }};

@@ -21,6 +21,7 @@
 #include "autograd/grad_mode.hpp"
 #include "autograd/print.hpp"
 #include "ops/activation.hpp"
+#include "ops/autocast.hpp"
 #include "ops/dropout.hpp"
 #include "ops/elementwise.hpp"
 #include "ops/index.hpp"

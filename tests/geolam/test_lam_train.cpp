@@ -18,6 +18,7 @@
 #include <unistd.h>
 
 #include <csignal>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -415,6 +416,28 @@ TEST_F(LamTrainTest, OwnLatentActionPredictsHeldOutFramesBetterThanAShuffledOne)
   const LamBatch<float> b = data.batch(data.held_out(), {0, 1});
   strata::NoGradGuard ng;
   EXPECT_EQ(enc.encode(b.image_t, b.image_tk).to_vector(), model->encode(b.image_t, b.image_tk).to_vector());
+}
+
+// bf16 mixed precision end to end: 300 steps of the full objective with the
+// same seed reach a held-out L_pixel within 3 % of fp32's. Measured for seeds
+// 5 to 9: bf16 − fp32 −0.5 % to +2.3 % (seed 5, this test's: −0.2 %), while
+// fp32's own seeds spread by 2.0 % (standard deviation; 5 % from lowest to
+// highest): the precision moves the result by less than a seed does.
+TEST_F(LamTrainTest, Bf16RunReachesTheHeldOutPixelLossOfFp32) {
+  auto run = [](strata::Precision p) {
+    LamTrainOptions o = options(std::string("bf16-") + std::string(strata::precision_name(p)));
+    o.steps = 300;
+    o.batch = 16;
+    o.precision = p;
+    return train_lam(o);
+  };
+  const LamTrainResult fp32 = run(strata::Precision::fp32), bf16 = run(strata::Precision::bf16);
+  std::printf("held-out L_pixel after 300 steps: fp32 %.6f, bf16 %.6f (%+.2f %%)\n", fp32.eval_end.pixel_own,
+              bf16.eval_end.pixel_own, 100.0 * (bf16.eval_end.pixel_own / fp32.eval_end.pixel_own - 1.0));
+  ASSERT_GT(fp32.eval_end.pixel_own, 0.0);
+  EXPECT_NE(bf16.eval_end.pixel_own, fp32.eval_end.pixel_own) << "bf16 changed nothing";
+  EXPECT_NEAR(bf16.eval_end.pixel_own / fp32.eval_end.pixel_own, 1.0, 0.03);
+  EXPECT_LT(bf16.eval_end.pixel_own, bf16.eval_start.pixel_own) << "the bf16 run learned";
 }
 
 }  // namespace

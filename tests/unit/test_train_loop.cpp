@@ -34,6 +34,7 @@ struct Outcome {
   train::LoopResult result;
   std::vector<float> params;  // the model's parameters, then the EMA's
   std::string log;            // what the loop said
+  Precision step_precision = Precision::fp32, eval_precision = Precision::fp32;  // what the hooks ran at
 };
 
 struct RunSpec {
@@ -45,6 +46,7 @@ struct RunSpec {
   bool poison = false;    // the step at 5 reports a NaN loss
   std::string curves{};   // the curves' PNG (empty: none)
   train::RunRank rank{};
+  Precision precision = Precision::fp32;
 };
 
 // A small regression run on the loop: dropout RNG, shuffled prefetched
@@ -75,14 +77,17 @@ Outcome run(const RunSpec& s) {
                                 .project_after = 0,
                                 .rank = s.rank,
                                 .log = &said,
-                                .on_step = [&](int64_t done) {
-                                  if (done == s.raise_at) std::raise(SIGINT);
-                                }},
+                                .on_step =
+                                    [&](int64_t done) {
+                                      if (done == s.raise_at) std::raise(SIGINT);
+                                    },
+                                .precision = s.precision},
                                state, {{"lr", s.lr}, {"steps", s.steps}});
   train::bind_loader(loop, loader);
   Outcome out;
   out.result = loop.run(
       [&](int64_t step) {
+        out.step_precision = autocast_precision();
         const Tensor<int64_t> index = from_vector(loader.next());
         Tensor<float> loss = mse_loss(net.forward(index_select(x, 0, index), drop), index_select(y, 0, index));
         opt.zero_grad();
@@ -95,6 +100,7 @@ Outcome run(const RunSpec& s) {
       },
       [&](int64_t) {  // in eval mode, on a generator of its own: an evaluation must not move the run's RNG
         NoGradGuard ng;
+        out.eval_precision = autocast_precision();
         Generator none(0);
         net.eval();
         const double l = mse_loss(net.forward(x, none), y).item();
@@ -253,6 +259,30 @@ TEST(TrainLoop, RefusesAUsedFolderAnotherIdentityAndANonFiniteLoss) {
 }
 
 // A folder that cannot hold the next checkpoint fails before the first step, with both sizes in the message.
+// A bf16 run's hooks run under bf16 autocast (its linear layers round their
+// operands: its numbers differ from fp32's), its checkpoints say so, a
+// resume in fp32 is refused naming both precisions, and a stopped bf16 run
+// resumed in bf16 ends bitwise equal to an uninterrupted one.
+TEST(TrainLoop, ABf16RunResumesOnlyInBf16AndBitwise) {
+  const fs::path whole = fresh_dir("bf16-whole"), cut = fresh_dir("bf16-cut"), fp32 = fresh_dir("bf16-fp32");
+  const Outcome a = run({.dir = whole, .precision = Precision::bf16});
+  EXPECT_EQ(a.step_precision, Precision::bf16);
+  EXPECT_EQ(a.eval_precision, Precision::bf16);
+  EXPECT_EQ(autocast_precision(), Precision::fp32) << "the loop restores the caller's precision";
+  EXPECT_NE(a.params, run({.dir = fp32}).params) << "bf16 changed the numbers";
+  const Outcome stopped = run({.dir = cut, .raise_at = 5, .precision = Precision::bf16});
+  ASSERT_TRUE(stopped.result.stopped);
+  const std::string refused = error_of([&] { run({.dir = cut, .resume = "auto"}); });
+  EXPECT_NE(refused.find("was trained in bf16 and this run is fp32"), std::string::npos) << refused;
+  EXPECT_NE(refused.find("--precision bf16"), std::string::npos) << refused;
+  const Outcome resumed = run({.dir = cut, .resume = "auto", .precision = Precision::bf16});
+  EXPECT_FALSE(resumed.result.stopped);
+  EXPECT_EQ(resumed.params, a.params);
+  const std::string other = error_of([&] { run({.dir = fp32, .resume = "auto", .precision = Precision::bf16}); });
+  EXPECT_NE(other.find("was trained in fp32 and this run is bf16"), std::string::npos) << other;
+  for (const auto& d : {whole, cut, fp32}) fs::remove_all(d);
+}
+
 TEST(TrainLoop, TooLittleDiskSpaceForACheckpointFailsBeforeTraining) {
   EXPECT_NO_THROW(train::check_checkpoint_space("run/checkpoints", 10u << 20, 12u << 20));
   try {

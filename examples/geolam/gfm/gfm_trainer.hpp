@@ -62,6 +62,8 @@ struct GfmRunOptions {
   // Alone, or one rank of a data-parallel job (strata/train/parallel.hpp):
   // each rank draws the batch, or batch / ranks with ranks.fixed_global_batch.
   strata::train::Ranks<float> ranks;
+  // The model's matrix products (strata/ops/autocast.hpp); the optimizer and its state stay fp32.
+  strata::Precision precision = strata::Precision::fp32;
 };
 
 namespace gfm_trainer_detail {
@@ -164,14 +166,16 @@ inline GfmRunResult train_gfm(const GfmRunOptions& a) {
                                                       ? std::string()
                                                       : std::filesystem::path(a.metrics).replace_extension(".png").string(),
                                         .curve_keys = {"loss", "depth_l1", "normal_cos", "rgb_mse"},
-                                        .log_every = a.log_every};
+                                        .log_every = a.log_every,
+                                        .precision = a.precision};
   strata::train::use_ranks(loop_options, a.ranks.parallel);
   strata::train::TrainLoop<float> loop(loop_options, state, run_config);
   strata::train::Prefetcher<GfmBatch> loader(*sampler, make_batch, a.prefetch);
   strata::train::bind_loader(loop, loader);
   loop.resume();
   say << kProgram << ": preset " << a.preset << ", " << model.num_parameters() << " parameters, "
-            << train.steps << " steps of " << global_batch << " frames, " << strata::get_num_threads()
+            << train.steps << " steps of " << global_batch << " frames, " << strata::precision_name(a.precision) << ", "
+            << strata::get_num_threads()
             << " threads" << (rank.size > 1 ? " per rank, " + std::to_string(rank.size) + " ranks" : std::string())
             << "\n";
 

@@ -93,6 +93,8 @@ struct LamTrainOptions {
   // each rank draws `batch` clips a step, or batch / ranks with
   // ranks.fixed_global_batch.
   strata::train::Ranks<float> ranks;
+  // The model's matrix products (strata/ops/autocast.hpp); the optimizer and its state stay fp32.
+  strata::Precision precision = strata::Precision::fp32;
 
   int64_t resolved_geo_hold() const { return geo_hold >= 0 ? geo_hold : steps / 20; }
   int64_t resolved_geo_ramp() const { return geo_ramp >= 0 ? geo_ramp : std::max<int64_t>(1, steps / 200); }

@@ -312,7 +312,8 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
                                                        "geo_mean"},
                                         .progress = o.progress,
                                         .log_every = o.log_every,
-                                        .on_step = o.on_step};
+                                        .on_step = o.on_step,
+                                        .precision = o.precision};
   strata::train::use_ranks(loop_options, o.ranks.parallel);
   strata::train::TrainLoop<float> loop(loop_options, state, identity);
   strata::train::Prefetcher<LamBatch<float>> loader(
@@ -332,7 +333,8 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
             << "\n";
   say << kWho << ": preset " << o.preset << ", objective " << objective_name(o.objective) << ", "
             << model.num_parameters() << " trainable parameters, " << o.steps << " steps of " << o.ranks.global(o.batch)
-            << " clips, lr " << o.lr << ", " << strata::get_num_threads() << " threads"
+            << " clips, lr " << o.lr << ", " << strata::precision_name(o.precision) << ", "
+            << strata::get_num_threads() << " threads"
             << (rank.size > 1 ? " per rank, " + std::to_string(rank.size) + " ranks of " +
                                     std::to_string(o.ranks.per_rank(o.batch)) + " clips each"
                               : std::string())
@@ -389,6 +391,7 @@ inline LamTrainResult train_lam(const LamTrainOptions& o) {
                                 {"steps", std::to_string(step)},
                                 {"seed", std::to_string(o.seed)},
                                 {"trained", o.train ? "true" : "false"},
+                                {"precision", std::string(strata::precision_name(o.precision))},
                                 {"data", o.data},
                                 {"gfm", o.gfm},
                                 {"gfm_hash", gfm_hash}});

@@ -116,6 +116,8 @@ struct WamTrainOptions {
   // Alone, or one rank of a data-parallel job (strata/train/parallel.hpp):
   // each rank draws the batch, or batch / ranks with ranks.fixed_global_batch.
   strata::train::Ranks<float> ranks;
+  // The model's matrix products (strata/ops/autocast.hpp); the optimizer, its state and the EMA stay fp32.
+  strata::Precision precision = strata::Precision::fp32;
 
   int64_t resolved_steps() const { return steps >= 0 ? steps : wam_train_preset(preset).steps; }
   int64_t resolved_batch() const { return batch >= 0 ? batch : wam_train_preset(preset).batch; }
@@ -348,7 +350,8 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
                                         .progress = o.progress,
                                         .log_every = o.log_every,
                                         .project_after = kProjectAfter,
-                                        .on_step = o.on_step};
+                                        .on_step = o.on_step,
+                                        .precision = o.precision};
   strata::train::use_ranks(loop_options, o.ranks.parallel);
   strata::train::TrainLoop<float> loop(loop_options, state, identity);
   strata::train::bind_loader(loop, sampler);
@@ -362,7 +365,7 @@ inline WamTrainResult train_wam(const WamTrainOptions& o) {
             << "\n";
   say << kWho << ": preset " << o.preset << ", " << model.num_parameters() << " parameters, " << steps
             << " steps of " << batch * rank.size << " clips, lr " << o.resolved_lr() << ", EMA " << o.ema_decay << ", "
-            << strata::get_num_threads() << " threads"
+            << strata::precision_name(o.precision) << ", " << strata::get_num_threads() << " threads"
             << (rank.size > 1 ? " per rank, " + std::to_string(rank.size) + " ranks of " + std::to_string(batch) +
                                     " clips each"
                               : std::string())

@@ -21,6 +21,12 @@
 /// Tiles that a mask removes entirely (causal, key padding, group) are skipped
 /// in both passes; AttentionStats counts them for the forward.
 ///
+/// Under bf16 autocast (ops/autocast.hpp) the seven tile products (Q·Kᵀ and
+/// P·V forward; Q·Kᵀ, dO·Vᵀ, Pᵀ·dO, dS·K, dSᵀ·Q backward) take their operands
+/// rounded to bf16 and accumulate in fp32, through the packed bf16 GEMM's
+/// task on the calling thread (gemm.hpp); the softmax, its statistics, the
+/// log-sum-exp, dS and every accumulator stay fp32.
+///
 /// Operands are read where they lie (HeadView): a head's rows need only be
 /// contiguous, so the [B,H,N,D] transposes of [B,N,H,D] projections and the
 /// heads inside a packed [B,N,(H+2·Hkv)·D] projection cost no copy. Two ops
@@ -33,12 +39,16 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <new>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
 #include "../autograd/node.hpp"
 #include "../core/factories.hpp"
 #include "../core/parallel.hpp"
+#include "../ops/autocast.hpp"
+#include "../ops/gemm.hpp"
 #include "../ops/tensor_ops.hpp"
 #include "../ops/reduce.hpp"
 #include "options.hpp"
@@ -70,7 +80,7 @@ inline int64_t task_grain(int64_t task_flops) {
 // than the tile's arithmetic. slot tells apart buffers live at the same time.
 template <class T>
 T* thread_scratch(int slot, std::size_t n) {
-  thread_local std::vector<T> bufs[6];
+  thread_local std::vector<T> bufs[8];
   std::vector<T>& b = bufs[slot];
   if (b.size() < n) b.resize(n);
   return b.data();
@@ -158,14 +168,56 @@ struct FlashArgs {
   const T* qs = nullptr;     // backward: scale·log2(e)·Q [B,H,N,D]
   const T* bias = nullptr;   // null when there is none
   Strides bias_st;
+  bool bf16 = false;         // tile products in bf16 with fp32 accumulation (float only)
 };
+
+// Operands of one tile product rounded to bf16 and widened back, in this
+// thread's scratch (slot 6 or 7): the fallback where the build has no
+// AVX512-BF16 kernel. rows×cols of src, row stride ld, stored densely.
+inline const float* bf16_rounded_tile(int slot, const float* src, int64_t rows, int64_t cols, int64_t ld) {
+  float* dst = thread_scratch<float>(slot, static_cast<std::size_t>(std::max<int64_t>(rows * cols, 1)));
+  for (int64_t i = 0; i < rows; ++i)
+    for (int64_t j = 0; j < cols; ++j) dst[i * cols + j] = static_cast<float>(Eigen::bfloat16(src[i * ld + j]));
+  return dst;
+}
+
+// C[r×c] (+)= op(A)·B on one tile, A [r×k] (stored k×r with trans_a), B
+// [k×c], all with row strides: the fp32 tile kernels, or with a.bf16 the
+// bf16 product (the packed bf16 GEMM's task, single-threaded).
+template <class T>
+void tile_product(const FlashArgs<T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const T* x, int64_t lda,
+                  const T* y, int64_t ldb, T* cm, int64_t ldc, bool accumulate) {
+  if constexpr (std::is_same_v<T, float>) {
+    if (a.bf16) {
+#if defined(STRATA_GEMM_PACKED_BF16)
+      if (r > 0 && c > 0 && k > 0) {
+        // The pack buffers of a tile are a few KiB, allocated at the first
+        // tile of each thread and kept; if even that fails, the throw inside
+        // the parallel region ends the program.
+        if (!gemm_f32::task<gemm_f32::Bf16Kernel>(trans_a, false, r, c, k, 1.0f, x, lda, y, ldb,
+                                                  accumulate ? 1.0f : 0.0f, cm, ldc))
+          throw std::bad_alloc();
+        return;
+      }
+#else
+      x = trans_a ? bf16_rounded_tile(6, x, k, r, lda) : bf16_rounded_tile(6, x, r, k, lda);
+      lda = trans_a ? r : k;
+      y = bf16_rounded_tile(7, y, k, c, ldb);
+      ldb = c;
+#endif
+    }
+  }
+  if (trans_a) gemm_tile_tn(r, c, k, x, lda, y, ldb, cm, ldc, accumulate);
+  else gemm_tile(r, c, k, x, lda, y, ldb, cm, ldc, accumulate);
+}
 
 // The kernel arguments shared by the forward and backward passes.
 template <class T>
 FlashArgs<T> flash_args(const MaskPlan& plan, double scale, HeadView<const T> q, HeadView<const T> k,
-                        HeadView<const T> v, const Tensor<T>& bias) {
+                        HeadView<const T> v, const Tensor<T>& bias, Precision precision) {
   FlashArgs<T> a;
   a.plan = &plan;
+  a.bf16 = std::is_same_v<T, float> && precision == Precision::bf16;
   a.scale = static_cast<T>(scale);
   a.score_mul = static_cast<T>(scale * kLog2e);
   a.q = q;
@@ -253,12 +305,12 @@ void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_
           continue;
         }
         ++done;
-        gemm_tile(nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
+        tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
         finish_scores(a, kind, b, h, i0, nr, j0, nc, st, 1, kTileQ, false);
         softmax_columns(st, kTileQ, nc, nr, m, l, alpha);
         for (int64_t r = 0; r < nr; ++r)
           if (alpha[r] != T(1)) scale_row(acc + r * D, D, alpha[r]);
-        gemm_tile_tn(nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true);  // O += P·V
+        tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true);  // O += P·V
       }
       T* o = out.row(b, h, i0);
       for (int64_t r = 0; r < nr; ++r) {
@@ -355,11 +407,11 @@ void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<
             pack_key_tile(a.v.row(b, kvh, j0), a.v.sn, nc, D, vt_tile);
             packed = true;
           }
-          gemm_tile(nr, kTileK, D, a.qs + (bh * N + i0) * D, D, kt_tile, kTileK, p, kTileK, false);
+          tile_product(a, false, nr, kTileK, D, a.qs + (bh * N + i0) * D, D, kt_tile, kTileK, p, kTileK, false);
           finish_scores(a, kind, b, h, i0, nr, j0, nc, p, kTileK, 1, true);
           for (int64_t rr = 0; rr < nr; ++rr) exp2_shift(p + rr * kTileK, kTileK, lse[bh * N + i0 + rr]);
-          gemm_tile(nr, kTileK, D, go_tile, go.sn, vt_tile, kTileK, dp, kTileK, false);
-          gemm_tile_tn(nc, D, nr, p, kTileK, go_tile, go.sn, dv_t + j0 * ldv, ldv, true);  // dV += Pᵀ·dO
+          tile_product(a, false, nr, kTileK, D, go_tile, go.sn, vt_tile, kTileK, dp, kTileK, false);
+          tile_product(a, true, nc, D, nr, p, kTileK, go_tile, go.sn, dv_t + j0 * ldv, ldv, true);  // dV += Pᵀ·dO
           // dS = P ∘ (dP - delta), the gradient of the scaled, biased scores
           // (saved for dbias), then times the softmax scale, in one pass.
           for (int64_t rr = 0; rr < nr; ++rr) {
@@ -372,8 +424,10 @@ void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<
             }
             for (int64_t cc = 0; cc < kTileK; ++cc) pr[cc] = pr[cc] * (dpr[cc] - dl) * a.scale;
           }
-          gemm_tile(nr, D, nc, p, kTileK, k_tile, a.k.sn, out.dq.row(b, h, i0), out.dq.sn, true);  // dQ += scale·dS·K
-          gemm_tile_tn(nc, D, nr, p, kTileK, a.q.row(b, h, i0), a.q.sn, dk_t + j0 * ldk, ldk, true);  // dK += scale·dSᵀ·Q
+          tile_product(a, false, nr, D, nc, p, kTileK, k_tile, a.k.sn, out.dq.row(b, h, i0), out.dq.sn,
+                       true);  // dQ += scale·dS·K
+          tile_product(a, true, nc, D, nr, p, kTileK, a.q.row(b, h, i0), a.q.sn, dk_t + j0 * ldk, ldk,
+                       true);  // dK += scale·dSᵀ·Q
         }
       }
     }
@@ -447,15 +501,16 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
   const AttnDims& d = plan.d;
   Tensor<T> qc = dense_rows(q), kc = dense_rows(k), vc = dense_rows(v);
   Tensor<T> out(Shape{d.B, d.H, d.N, d.D});
+  const Precision precision = autocast_precision();  // the backward's too
   FlashArgs<T> a = flash_args<T>(plan, scale, head_view<const T>(qc), head_view<const T>(kc), head_view<const T>(vc),
-                                 opt.bias);
+                                 opt.bias, precision);
   Tensor<T> lse = flash_forward(a, head_view<T>(out), stats);
   Tensor<T> bias = opt.bias;
   return autograd::record<T>(
       "scaled_dot_product_attention(flash)", out, {q, k, v, bias},
       [sq = autograd::SavedTensor<T>(q), sk = autograd::SavedTensor<T>(k), sv = autograd::SavedTensor<T>(v),
-       sb = autograd::SavedTensor<T>(bias), so = autograd::SavedTensor<T>(out.detach()), lse, plan,
-       scale](const Tensor<T>& g, autograd::Needs need) {
+       sb = autograd::SavedTensor<T>(bias), so = autograd::SavedTensor<T>(out.detach()), lse, plan, scale,
+       precision](const Tensor<T>& g, autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash)";
         const Tensor<T>& saved_bias = sb.get(name);
         const Tensor<T>& o = so.get(name);  // the output, which its backward reads: an in-place write to it is caught
@@ -468,7 +523,7 @@ Tensor<T> attention_flash(const Tensor<T>& q, const Tensor<T>& k, const Tensor<T
         Tensor<T> dq = grad(q_dense.shape()), dk = grad(k_dense.shape()), dv = grad(v_dense.shape()), db;
         if (run) {
           FlashArgs<T> args = flash_args<T>(plan, scale, head_view<const T>(q_dense), head_view<const T>(k_dense),
-                                            head_view<const T>(v_dense), saved_bias);
+                                            head_view<const T>(v_dense), saved_bias, precision);
           FlashGradViews<T> gv{head_view<T>(dq), head_view<T>(dk), head_view<T>(dv)};
           db = flash_backward(args, saved_bias, head_view<const T>(o), head_view<const T>(gc), lse, gv, want_db);
         } else if (want_db) {
@@ -492,12 +547,15 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
   Tensor<T> x = dense_rows(qkv);
   Tensor<T> out(Shape{d.B, d.N, d.H * d.D});
   auto [q, k, v] = packed_qkv_views<const T>(x, d);
-  Tensor<T> lse = flash_forward(flash_args<T>(plan, scale, q, k, v, opt.bias), packed_head_view<T>(out, 0, d.D), stats);
+  const Precision precision = autocast_precision();  // the backward's too
+  Tensor<T> lse = flash_forward(flash_args<T>(plan, scale, q, k, v, opt.bias, precision),
+                                packed_head_view<T>(out, 0, d.D), stats);
   Tensor<T> bias = opt.bias;
   return autograd::record<T>(
       "scaled_dot_product_attention(flash, packed)", out, {qkv, bias},
       [sx = autograd::SavedTensor<T>(qkv), sb = autograd::SavedTensor<T>(bias),
-       so = autograd::SavedTensor<T>(out.detach()), lse, plan, scale](const Tensor<T>& g, autograd::Needs need) {
+       so = autograd::SavedTensor<T>(out.detach()), lse, plan, scale, precision](const Tensor<T>& g,
+                                                                                autograd::Needs need) {
         const char* name = "scaled_dot_product_attention(flash, packed)";
         const Tensor<T>& saved_bias = sb.get(name);
         const Tensor<T>& o = so.get(name);  // the output, which its backward reads: an in-place write to it is caught
@@ -509,7 +567,7 @@ Tensor<T> attention_flash_packed(const Tensor<T>& qkv, const AttentionOptions<T>
         if (run) {
           auto [qh, kh, vh] = packed_qkv_views<const T>(qkv_dense, dims);
           auto [dq, dk, dv] = packed_qkv_views<T>(dx, dims);
-          db = flash_backward(flash_args<T>(plan, scale, qh, kh, vh, saved_bias), saved_bias,
+          db = flash_backward(flash_args<T>(plan, scale, qh, kh, vh, saved_bias, precision), saved_bias,
                               packed_head_view<const T>(o, 0, dims.D), packed_head_view<const T>(gc, 0, dims.D), lse,
                               FlashGradViews<T>{dq, dk, dv}, want_db);
         } else if (want_db) {

@@ -1,7 +1,8 @@
 #pragma once
 /// @file
 /// Matrix products: matmul with torch.matmul semantics, bmm and linear, on
-/// the GEMM kernel of gemm.hpp. Backward rules are matmuls themselves, so
+/// the GEMM kernel of gemm.hpp (in bf16 with fp32 accumulation inside an
+/// AutocastGuard, autocast.hpp). Backward rules are matmuls themselves, so
 /// double backward works.
 #include <algorithm>
 #include <array>
@@ -10,6 +11,7 @@
 
 #include "../autograd/node.hpp"
 #include "../core/parallel.hpp"
+#include "autocast.hpp"
 #include "tensor_ops.hpp"
 #include "elementwise.hpp"
 #include "gemm.hpp"
@@ -45,11 +47,24 @@ MatrixLayout matrix_operand(Tensor<T>& x, int64_t rows, int64_t cols, int64_t s_
   return {true, false, std::max<int64_t>(cols, 1)};
 }
 
+// C = op(A)·op(B) + beta·C at precision p: bf16 operands with fp32
+// accumulation for float under Precision::bf16, else gemm<T>. Its callers
+// time their GEMM calls as "gemm" in the profiler (on the calling thread,
+// around any batch spread over the threads): the kernels alone, forward and
+// backward, the share of a step that bf16 can speed up.
+template <class T>
+void gemm_at(Precision p, bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, const T* a, int64_t lda,
+             const T* b, int64_t ldb, T beta, T* c, int64_t ldc) {
+  if constexpr (std::is_same_v<T, float>)
+    if (p == Precision::bf16) return gemm_bf16(trans_a, trans_b, m, n, k, 1.0f, a, lda, b, ldb, beta, c, ldc);
+  gemm<T>(trans_a, trans_b, m, n, k, T(1), a, lda, b, ldb, beta, c, ldc);
+}
+
 // The forward kernel: a [..., n, k], b [..., k, m] (both at least 2-D) ->
 // fresh [broadcast(...), n, m]. Batch dims are read through broadcast
 // strides (no expanded copies).
 template <class T>
-Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
+Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b, Precision p) {
   int na = a.ndim(), nbd = b.ndim();
   int64_t n = a.shape()[na - 2], k = a.shape()[na - 1], m = b.shape()[nbd - 1];
   Shape ba(a.shape().begin(), a.shape().end() - 2), bb(b.shape().begin(), b.shape().end() - 2);
@@ -75,7 +90,7 @@ Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
       oa += idx * sa[d];
       ob += idx * sb[d];
     }
-    gemm<T>(la.trans, lb.trans, n, m, k, T(1), pa + oa, la.ld, pb + ob, lb.ld, T(0), po + i * n * m, m);
+    gemm_at<T>(p, la.trans, lb.trans, n, m, k, pa + oa, la.ld, pb + ob, lb.ld, T(0), po + i * n * m, m);
   };
   // A batch is spread over the threads, each gemm running serially (with
   // the same blocks, so the result does not change). Products that gemm
@@ -86,6 +101,7 @@ Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
   int64_t grain = std::max<int64_t>(1, (int64_t{64} * 64 * 64) / work);
   int64_t threads = get_num_threads();
   bool split_each = blocks >= 2 && count % threads != 0 && count < 4 * threads;
+  profiler::Scope scope("gemm");
   if (count == 1 || split_each || grain >= count) {
     for (int64_t i = 0; i < count; ++i) one(i);
   } else {
@@ -96,19 +112,20 @@ Tensor<T> matmul_kernel(Tensor<T> a, Tensor<T> b) {
   return out;
 }
 
-// a [..., n, k], b [..., k, m], both at least 2-D.
+// a [..., n, k], b [..., k, m], both at least 2-D; the backward products
+// run at the forward's precision.
 template <class T>
-Tensor<T> matmul_nd(const Tensor<T>& a, const Tensor<T>& b) {
+Tensor<T> matmul_nd(const Tensor<T>& a, const Tensor<T>& b, Precision p) {
   profiler::Scope scope("matmul");
-  Tensor<T> out = matmul_kernel(a, b);
+  Tensor<T> out = matmul_kernel(a, b, p);
   return autograd::record<T>("matmul", out, {a, b},
-                             [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b)](
+                             [sa = autograd::SavedTensor<T>(a), sb = autograd::SavedTensor<T>(b), p](
                                  const Tensor<T>& g, autograd::Needs need) {
                                const Tensor<T>& as = sa.get("matmul");
                                const Tensor<T>& bs = sb.get("matmul");
                                Tensor<T> ga, gb;
-                               if (need[0]) ga = sum_to(matmul_nd(g, bs.transpose(-1, -2)), as.shape());
-                               if (need[1]) gb = sum_to(matmul_nd(as.transpose(-1, -2), g), bs.shape());
+                               if (need[0]) ga = sum_to(matmul_nd(g, bs.transpose(-1, -2), p), as.shape());
+                               if (need[1]) gb = sum_to(matmul_nd(as.transpose(-1, -2), g, p), bs.shape());
                                return autograd::Grads<T>{ga, gb};
                              });
 }
@@ -130,16 +147,17 @@ Tensor<T> matmul(const Tensor<T>& a, const Tensor<T>& b) {
     check<ShapeError>(da == db || da == 1 || db == 1, "matmul: batch dimensions cannot be broadcast: a is ",
                       a.shape(), ", b is ", b.shape());
   }
-  if (a.ndim() == 1 && b.ndim() == 1) return detail::matmul_nd(a.unsqueeze(0), b.unsqueeze(1)).reshape({});
+  if (a.ndim() == 1 && b.ndim() == 1)
+    return detail::matmul_nd(a.unsqueeze(0), b.unsqueeze(1), autocast_precision()).reshape({});
   if (a.ndim() == 1) return matmul(a.unsqueeze(0), b).squeeze(-2);
   if (b.ndim() == 1) return matmul(a, b.unsqueeze(1)).squeeze(-1);
   // [..., n, k]·[k, m]: one tall GEMM instead of a batch of short ones.
   if (b.ndim() == 2 && a.ndim() > 2 && a.is_contiguous()) {
     std::vector<int64_t> s = a.shape().vec();
     s.back() = b.shape()[1];
-    return detail::matmul_nd(a.reshape({-1, ka}), b).reshape(s);
+    return detail::matmul_nd(a.reshape({-1, ka}), b, autocast_precision()).reshape(s);
   }
-  return detail::matmul_nd(a, b);
+  return detail::matmul_nd(a, b, autocast_precision());
 }
 
 /// a: [B, n, k], b: [B, k, m] -> [B, n, m] (no broadcasting)
@@ -151,7 +169,7 @@ Tensor<T> bmm(const Tensor<T>& a, const Tensor<T>& b) {
                     b.shape());
   check<ShapeError>(a.shape()[2] == b.shape()[1], "bmm: inner dimensions differ: a is ", a.shape(), ", b is ",
                     b.shape());
-  return detail::matmul_nd(a, b);
+  return detail::matmul_nd(a, b, autocast_precision());
 }
 
 namespace detail {
@@ -161,7 +179,8 @@ namespace detail {
 // every row of y first and GEMM adds the product to it (beta = 1): no second
 // pass over y and no broadcast add.
 template <class T>
-Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shape& y_shape, int64_t rows) {
+Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shape& y_shape, int64_t rows,
+                        Precision p) {
   const int64_t in = w.shape()[1], out = w.shape()[0];
   // x as [rows, in]: a view unless reshaping it would copy.
   Strides sx;
@@ -184,8 +203,9 @@ Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shap
   }
   // op(B) = wᵀ: w stored row-major [out, in] is B transposed; stored
   // column-major it is wᵀ row-major.
-  gemm<T>(lx.trans, !lw.trans, rows, out, in, T(1), x.data(), lx.ld, w.data(), lw.ld, b.defined() ? T(1) : T(0), py,
-          out);
+  profiler::Scope scope("gemm");
+  gemm_at<T>(p, lx.trans, !lw.trans, rows, out, in, x.data(), lx.ld, w.data(), lw.ld, b.defined() ? T(1) : T(0), py,
+             out);
   return y;
 }
 
@@ -193,7 +213,8 @@ Tensor<T> linear_kernel(Tensor<T> x, Tensor<T> w, const Tensor<T>& b, const Shap
 
 /// x: [..., in], w: [out, in], b: [out] or undefined -> [..., out] = x·wᵀ + b,
 /// one node. Backward, from differentiable ops (double backward): with x and
-/// g seen as [rows, in] and [rows, out], dx = g·w, dw = gᵀ·x, db = Σ_rows g.
+/// g seen as [rows, in] and [rows, out], dx = g·w, dw = gᵀ·x, db = Σ_rows g;
+/// the products at the forward's precision (autocast.hpp), the bias sum in fp32.
 template <class T>
 Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Tensor<T>()) {
   profiler::Scope scope("linear");
@@ -208,11 +229,12 @@ Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Te
   for (int d = 0; d + 1 < x.ndim(); ++d) rows *= x.shape()[d];
   Shape y_shape = x.shape();
   y_shape[y_shape.ndim() - 1] = out;
-  Tensor<T> y = detail::linear_kernel(x, w, b, y_shape, rows);
+  const Precision p = autocast_precision();
+  Tensor<T> y = detail::linear_kernel(x, w, b, y_shape, rows, p);
   return autograd::record<T>(
       "linear", y, {x, w, b},
-      [sx = autograd::SavedTensor<T>(x), sw = autograd::SavedTensor<T>(w), rows, in, out](const Tensor<T>& g,
-                                                                                          autograd::Needs need) {
+      [sx = autograd::SavedTensor<T>(x), sw = autograd::SavedTensor<T>(w), rows, in, out, p](const Tensor<T>& g,
+                                                                                             autograd::Needs need) {
         const Tensor<T>& xs = sx.get("linear");
         const Tensor<T>& ws = sw.get("linear");
         auto as_matrix = [](const Tensor<T>& t, int64_t r, int64_t c) {
@@ -221,10 +243,10 @@ Tensor<T> linear(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b = Te
         Tensor<T> g2 = as_matrix(g, rows, out);
         autograd::Grads<T> grads(3);
         if (need[0]) {
-          grads[0] = detail::matmul_nd(g2, ws);
+          grads[0] = detail::matmul_nd(g2, ws, p);
           if (xs.ndim() != 2) grads[0] = grads[0].reshape(xs.shape().vec());
         }
-        if (need[1]) grads[1] = detail::matmul_nd(g2.t(), as_matrix(xs, rows, in));
+        if (need[1]) grads[1] = detail::matmul_nd(g2.t(), as_matrix(xs, rows, in), p);
         if (need[2]) grads[2] = sum(g2, 0);
         return grads;
       });

@@ -106,6 +106,7 @@ namespace strata::detail {
 STRATA_INSTANTIATE void gemm_block<STRATA_T>(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, STRATA_T alpha, const STRATA_T* a, int64_t lda, const STRATA_T* b, int64_t ldb, STRATA_T beta, STRATA_T* c, int64_t ldc);
 STRATA_INSTANTIATE int64_t gemm_tasks<STRATA_T>(int64_t m, int64_t n, int64_t k);
 STRATA_INSTANTIATE void gemm<STRATA_T>(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, STRATA_T alpha, const STRATA_T* a, int64_t lda, const STRATA_T* b, int64_t ldb, STRATA_T beta, STRATA_T* c, int64_t ldc);
+STRATA_INSTANTIATE std::vector<float> bf16_rounded<STRATA_T>(const STRATA_T* src, int64_t rows, int64_t cols, int64_t ld);
 }
 
 // ops/index.hpp
@@ -136,15 +137,16 @@ STRATA_INSTANTIATE std::vector<Tensor<STRATA_T>> chunk<STRATA_T>(const Tensor<ST
 // ops/linalg.hpp
 namespace strata::detail {
 STRATA_INSTANTIATE MatrixLayout matrix_operand<STRATA_T>(Tensor<STRATA_T>& x, int64_t rows, int64_t cols, int64_t s_row, int64_t s_col);
-STRATA_INSTANTIATE Tensor<STRATA_T> matmul_kernel<STRATA_T>(Tensor<STRATA_T> a, Tensor<STRATA_T> b);
-STRATA_INSTANTIATE Tensor<STRATA_T> matmul_nd<STRATA_T>(const Tensor<STRATA_T>& a, const Tensor<STRATA_T>& b);
+STRATA_INSTANTIATE void gemm_at<STRATA_T>(Precision p, bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k, const STRATA_T* a, int64_t lda, const STRATA_T* b, int64_t ldb, STRATA_T beta, STRATA_T* c, int64_t ldc);
+STRATA_INSTANTIATE Tensor<STRATA_T> matmul_kernel<STRATA_T>(Tensor<STRATA_T> a, Tensor<STRATA_T> b, Precision p);
+STRATA_INSTANTIATE Tensor<STRATA_T> matmul_nd<STRATA_T>(const Tensor<STRATA_T>& a, const Tensor<STRATA_T>& b, Precision p);
 }
 namespace strata {
 STRATA_INSTANTIATE Tensor<STRATA_T> matmul<STRATA_T>(const Tensor<STRATA_T>& a, const Tensor<STRATA_T>& b);
 STRATA_INSTANTIATE Tensor<STRATA_T> bmm<STRATA_T>(const Tensor<STRATA_T>& a, const Tensor<STRATA_T>& b);
 }
 namespace strata::detail {
-STRATA_INSTANTIATE Tensor<STRATA_T> linear_kernel<STRATA_T>(Tensor<STRATA_T> x, Tensor<STRATA_T> w, const Tensor<STRATA_T>& b, const Shape& y_shape, int64_t rows);
+STRATA_INSTANTIATE Tensor<STRATA_T> linear_kernel<STRATA_T>(Tensor<STRATA_T> x, Tensor<STRATA_T> w, const Tensor<STRATA_T>& b, const Shape& y_shape, int64_t rows, Precision p);
 }
 namespace strata {
 STRATA_INSTANTIATE Tensor<STRATA_T> linear<STRATA_T>(const Tensor<STRATA_T>& x, const Tensor<STRATA_T>& w, const Tensor<STRATA_T>& b);
@@ -221,7 +223,8 @@ STRATA_INSTANTIATE STRATA_T* thread_scratch<STRATA_T>(int slot, std::size_t n);
 STRATA_INSTANTIATE Tensor<STRATA_T> dense_rows<STRATA_T>(const Tensor<STRATA_T>& x);
 STRATA_INSTANTIATE void pack_key_tile<STRATA_T>(const STRATA_T* x, int64_t ldx, int64_t nc, int64_t D, STRATA_T* dst);
 STRATA_INSTANTIATE Tensor<STRATA_T> scaled_copy<STRATA_T>(HeadView<const STRATA_T> x, const AttnDims& d, STRATA_T mul);
-STRATA_INSTANTIATE FlashArgs<STRATA_T> flash_args<STRATA_T>(const MaskPlan& plan, double scale, HeadView<const STRATA_T> q, HeadView<const STRATA_T> k, HeadView<const STRATA_T> v, const Tensor<STRATA_T>& bias);
+STRATA_INSTANTIATE void tile_product<STRATA_T>(const FlashArgs<STRATA_T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const STRATA_T* x, int64_t lda, const STRATA_T* y, int64_t ldb, STRATA_T* cm, int64_t ldc, bool accumulate);
+STRATA_INSTANTIATE FlashArgs<STRATA_T> flash_args<STRATA_T>(const MaskPlan& plan, double scale, HeadView<const STRATA_T> q, HeadView<const STRATA_T> k, HeadView<const STRATA_T> v, const Tensor<STRATA_T>& bias, Precision precision);
 STRATA_INSTANTIATE void finish_scores<STRATA_T>(const FlashArgs<STRATA_T>& a, TileKind kind, int64_t b, int64_t h, int64_t i0, int64_t nr, int64_t j0, int64_t nc, STRATA_T* s, int64_t rs, int64_t cs, bool pad);
 STRATA_INSTANTIATE void flash_forward_kernel<STRATA_T>(const FlashArgs<STRATA_T>& a, HeadView<STRATA_T> out, STRATA_T* lse, int64_t* computed, int64_t* skipped);
 STRATA_INSTANTIATE void flash_backward_kernel<STRATA_T>(const FlashArgs<STRATA_T>& a, HeadView<const STRATA_T> o, HeadView<const STRATA_T> go, const STRATA_T* lse, const FlashGradViews<STRATA_T>& out);

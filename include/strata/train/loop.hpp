@@ -67,6 +67,7 @@
 
 #include "../core/error.hpp"
 #include "../io/checkpoint.hpp"
+#include "../ops/autocast.hpp"
 #include "loader.hpp"
 #include "metrics.hpp"
 #include "plot.hpp"
@@ -116,6 +117,11 @@ struct LoopOptions {
   /// all-gather). With it, a checkpoint holds each rank's generators
   /// ("rng_ranks") and each rank resumes its own; empty: rank 0's for all.
   std::function<std::vector<std::string>(const std::string& mine)> gather_ranks{};
+  /// The precision of the matrix products in the step and evaluation hooks
+  /// (ops/autocast.hpp: the loop runs them inside an AutocastGuard). A bf16
+  /// run adds "precision" to the identity, so a checkpoint is never resumed
+  /// in the other precision; an fp32 identity is as it was before bf16.
+  Precision precision = Precision::fp32;
 };
 
 /// What one step reports: its loss (before the update; a non-finite loss
@@ -263,6 +269,7 @@ class TrainLoop {
                       "TrainLoop: resume '", o_.resume, "' needs a checkpoint folder");
     if (!o_.log) o_.log = &std::cerr;
     if (o_.label.empty()) o_.label = o_.name;
+    if (o_.precision != Precision::fp32) identity_["precision"] = std::string(precision_name(o_.precision));
     state_.config = identity_;
     if (!o_.checkpoint_dir.empty()) manager_.emplace(o_.checkpoint_dir, o_.keep_checkpoints);
   }
@@ -307,6 +314,12 @@ class TrainLoop {
     } catch (const std::exception& e) {
       throw IoError("resume: '" + path + "': " + e.what());
     }
+    auto precision_of = [](const nlohmann::json& id) {
+      return id.is_object() && id.contains("precision") ? id.at("precision").get<std::string>() : std::string("fp32");
+    };
+    const std::string saved = precision_of(state_.config), mine = precision_of(identity_);
+    check<IoError>(saved == mine, "resume: '", path, "' was trained in ", saved, " and this run is ", mine,
+                   "; resume it in ", saved, " (a trainer's --precision ", saved, "): the precision changes the run's numbers");
     check<IoError>(state_.config == identity_, "resume: '", path, "' was written by a run with other settings ",
                    state_.config.dump(), "; this run is ", identity_.dump());
     if (restore_loader_) {
@@ -326,6 +339,7 @@ class TrainLoop {
       const uint64_t bytes = checkpoint_tensor_bytes(state_);
       if (const auto free = free_space_bytes(manager_->dir())) check_checkpoint_space(manager_->dir(), bytes, *free);
     }
+    const AutocastGuard precision(o_.precision);  // the hooks' matrix products (this thread's)
     LoopResult r;
     r.first_step = step_;
     r.resumed_from = r.checkpoint = resumed_from_;

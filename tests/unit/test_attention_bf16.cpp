@@ -1,0 +1,176 @@
+// Flash attention under bf16 autocast (attention/flash.hpp): every tile
+// product takes bf16-rounded operands with fp32 accumulation; softmax and
+// its statistics stay fp32. Checked against the double reference, for every
+// mask kind, GQA and the packed op, with a bound derived from the rounding:
+//
+//   each score s = scale·q·k errs by at most e_s = (2^-7 + 2^-16)·scale·Σ_d|q_d·k_d|
+//   (two rounded operands, exact products, an fp32 sum), so the softmax row
+//   p moves by at most 2·max e_s in L1; P and V are rounded once more
+//   (2^-8 each, relatively), hence
+//   |O − O_ref| <= max|v|·(2·max_ij e_s(i, j) + 2^-7 + 2^-10)
+//   (the last term for fp32 sums and the exp2 polynomial).
+//
+// That bound is a worst case; the output is also held to 2^-6 of its norm.
+// Gradients, through five rounded products each, are held to 2^-4 of their
+// norm (a sanity bound: measured errors are a few 1e-3), and must differ
+// from fp32's (bf16 is on). The bf16 passes are bitwise the same on 1 and 2
+// threads. The portable build runs the rounding fallback through the same tests.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <strata/strata.hpp>
+
+#include "attention_test_helpers.hpp"
+
+namespace attention_bf16_test {
+
+using strata::AttentionOptions;
+using strata::AutocastGuard;
+using strata::Tensor;
+
+// max over (b, h, i, j) of scale·Σ_d |q·k|: the score's magnitude sum (query head h reads KV head h / G).
+double max_score_magnitude(const Tensor<float>& q, const Tensor<float>& k, double scale) {
+  const int64_t B = q.size(0), H = q.size(1), N = q.size(2), D = q.size(3), Hkv = k.size(1), M = k.size(2);
+  const std::vector<float> qv = q.contiguous().to_vector(), kv = k.contiguous().to_vector();
+  double m = 0;
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t h = 0; h < H; ++h)
+      for (int64_t i = 0; i < N; ++i)
+        for (int64_t j = 0; j < M; ++j) {
+          double s = 0;
+          for (int64_t d = 0; d < D; ++d)
+            s += std::fabs(static_cast<double>(qv[static_cast<std::size_t>(((b * H + h) * N + i) * D + d)]) *
+                           kv[static_cast<std::size_t>(((b * Hkv + h / (H / Hkv)) * M + j) * D + d)]);
+          m = std::max(m, scale * s);
+        }
+  return m;
+}
+
+double relative_error(const Tensor<float>& got, const Tensor<float>& want) {
+  const std::vector<float> g = got.to_vector(), w = want.to_vector();
+  double num = 0, den = 0;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    num += (static_cast<double>(g[i]) - w[i]) * (static_cast<double>(g[i]) - w[i]);
+    den += static_cast<double>(w[i]) * w[i];
+  }
+  return std::sqrt(num / den);
+}
+
+struct Case {
+  std::string name;
+  int64_t B, H, Hkv, N, M, D;
+  bool causal = false, bias = false, bool_mask = false, key_lengths = false;
+};
+
+// Output against the double reference within the bound above; gradients
+// against fp32 flash within 2^-4 and not equal to them.
+void check(const Case& c) {
+  SCOPED_TRACE(c.name);
+  strata::Generator gen(17);
+  Tensor<float> q = strata::randn<float>({c.B, c.H, c.N, c.D}, gen), k = strata::randn<float>({c.B, c.Hkv, c.M, c.D}, gen),
+                v = strata::randn<float>({c.B, c.Hkv, c.M, c.D}, gen);
+  AttentionOptions<float> o;
+  AttentionOptions<double> od;
+  o.causal = od.causal = c.causal;
+  if (c.bias) {
+    o.bias = strata::randn<float>({1, c.H, c.N, c.M}, gen);
+    od.bias = o.bias.to<double>();
+  }
+  if (c.bool_mask) {
+    o.mask = strata::lt(strata::rand<float>({c.B, 1, c.N, c.M}, gen), 0.7f);
+    for (int64_t b = 0; b < c.B; ++b)  // every row reads at least its first key
+      for (int64_t i = 0; i < c.N; ++i) o.mask.data()[(b * c.N + i) * c.M] = true;
+    od.mask = o.mask;
+  }
+  if (c.key_lengths)
+    for (int64_t b = 0; b < c.B; ++b) o.key_lengths.push_back(c.M - 7 * b - 1);
+  od.key_lengths = o.key_lengths;
+  od.impl = strata::AttentionImpl::reference;
+  const double scale = 1.0 / std::sqrt(static_cast<double>(c.D));
+  const Tensor<double> want =
+      strata::scaled_dot_product_attention(q.to<double>(), k.to<double>(), v.to<double>(), od);
+
+  auto leaf = [](const Tensor<float>& t) { return t.detach().clone().requires_grad_(); };
+  Tensor<float> q16 = leaf(q), k16 = leaf(k), v16 = leaf(v), q32 = leaf(q), k32 = leaf(k), v32 = leaf(v);
+  strata::AttentionStats stats;
+  Tensor<float> out16;
+  {
+    AutocastGuard bf16;
+    out16 = strata::scaled_dot_product_attention(q16, k16, v16, o, &stats);
+  }
+  ASSERT_EQ(stats.ran, strata::AttentionImpl::flash);
+  const Tensor<float> out32 = strata::scaled_dot_product_attention(q32, k32, v32, o);
+  const double e_s = (std::ldexp(1.0, -7) + std::ldexp(1.0, -16)) * max_score_magnitude(q, k, scale);
+  const double bound = attention_test::max_abs(v) * (2.0 * e_s + std::ldexp(1.0, -7) + std::ldexp(1.0, -10));
+  const double err = attention_test::max_abs_diff(out16, want.to<float>());
+  EXPECT_LE(err, bound) << "bf16 output off the double reference";
+  // The bound is a worst case (every rounding error the same sign); random
+  // inputs land two orders below it. In norm they stay within 2^-6 (measured
+  // about 2e-3), which a wrong tile or a lost rescale would not.
+  EXPECT_LE(relative_error(out16, want.to<float>()), std::ldexp(1.0, -6));
+  EXPECT_GT(attention_test::max_abs_diff(out16, out32), 0.0) << "bf16 changed nothing";
+  std::printf("%s: output error %.2e (bound %.2e)\n", c.name.c_str(), err, bound);
+
+  const Tensor<float> seed = strata::randn<float>(out32.shape(), gen);
+  out16.backward(seed);  // outside the guard: the node keeps bf16
+  out32.backward(seed);
+  const std::pair<const char*, std::pair<Tensor<float>, Tensor<float>>> grads[] = {
+      {"dq", {q16.grad(), q32.grad()}}, {"dk", {k16.grad(), k32.grad()}}, {"dv", {v16.grad(), v32.grad()}}};
+  for (const auto& [name, g] : grads) {
+    const double e = relative_error(g.first, g.second);
+    EXPECT_LE(e, 1.0 / 16) << name;
+    EXPECT_GT(e, 0.0) << name << ": bf16 changed nothing";
+  }
+}
+
+TEST(AttentionBf16, EveryMaskKindWithinTheRoundingBound) {
+  check({"no mask", 2, 4, 4, 70, 90, 32});
+  check({"causal", 1, 2, 2, 130, 130, 64, true});
+  check({"causal, more keys", 1, 2, 2, 40, 100, 32, true});
+  check({"bias", 1, 2, 2, 65, 65, 32, false, true});
+  check({"boolean mask", 2, 2, 2, 64, 80, 16, false, false, true});
+  check({"key lengths", 3, 2, 2, 50, 70, 32, false, false, false, true});
+  check({"GQA", 1, 4, 2, 66, 66, 32, true});
+}
+
+TEST(AttentionBf16, PackedOpWithinTheRoundingBoundOfTheUnpackedOne) {
+  strata::Generator gen(23);
+  const int64_t B = 2, N = 70, H = 4, Hkv = 2, D = 32;
+  Tensor<float> qkv = strata::randn<float>({B, N, (H + 2 * Hkv) * D}, gen);
+  AttentionOptions<float> o;
+  o.causal = true;
+  Tensor<float> packed16, packed32 = strata::scaled_dot_product_attention_packed(qkv, H, Hkv, o);
+  {
+    AutocastGuard bf16;
+    packed16 = strata::scaled_dot_product_attention_packed(qkv, H, Hkv, o);
+  }
+  const double err = attention_test::max_abs_diff(packed16, packed32);
+  EXPECT_GT(err, 0.0);
+  EXPECT_LE(err, 0.1 * attention_test::max_abs(packed32));
+}
+
+TEST(AttentionBf16, OneAndTwoThreadsAreBitwiseIdentical) {
+  if (omp_get_num_procs() < 2) GTEST_SKIP() << "needs 2 processors to run 2 threads";
+  strata::Generator gen(29);
+  Tensor<float> q = strata::randn<float>({2, 4, 200, 32}, gen), k = strata::randn<float>({2, 4, 200, 32}, gen),
+                v = strata::randn<float>({2, 4, 200, 32}, gen);
+  auto run = [&](int threads) {
+    const int old = strata::get_num_threads();
+    strata::set_num_threads(threads);
+    Tensor<float> qq = q.detach().clone().requires_grad_();
+    AutocastGuard bf16;
+    Tensor<float> out = strata::scaled_dot_product_attention(qq, k, v, {.causal = true});
+    out.backward(strata::ones<float>(out.shape()));
+    strata::set_num_threads(old);
+    return std::pair{out.detach(), qq.grad()};
+  };
+  const auto one = run(1), two = run(2);
+  EXPECT_TRUE(attention_test::bitwise_equal(one.first, two.first));
+  EXPECT_TRUE(attention_test::bitwise_equal(one.second, two.second));
+}
+
+}  // namespace attention_bf16_test
