@@ -171,7 +171,7 @@ endif()
 set(STRATA_TESTS
   "test_core|unit|unit/test_tensor.cpp+unit/test_allocator.cpp+unit/test_factories.cpp+unit/test_profiler.cpp"
   "test_autograd|unit|unit/test_autograd.cpp+unit/test_double_backward.cpp"
-  "test_ops|unit,simd|unit/test_ops.cpp+unit/test_vec_math.cpp+unit/test_nn_ops.cpp+unit/test_linear.cpp,unit/test_autocast.cpp"
+  "test_ops|unit,simd|unit/test_ops.cpp+unit/test_vec_math.cpp+unit/test_nn_ops.cpp+unit/test_linear.cpp+unit/test_autocast.cpp"
   "test_gradcheck|gradcheck|unit/test_gradcheck_ops.cpp+unit/test_gradcheck_nn.cpp+unit/test_gradcheck_self.cpp"
   "test_nn|unit|unit/test_nn_module.cpp"
   "test_nn_layers|gradcheck|unit/test_nn_layers.cpp+unit/test_nn_blocks.cpp"
@@ -183,7 +183,7 @@ set(STRATA_TESTS
   "test_checkpoint|integration|unit/test_checkpoint.cpp"
   "test_train|unit|unit/test_train_utils.cpp+unit/test_train_loop.cpp"
   "test_png|unit|unit/test_png_libpng.cpp|PNG::PNG"
-  "test_attention|unit,simd|unit/test_attention.cpp,unit/test_attention_bf16.cpp"
+  "test_attention|unit,simd|unit/test_attention.cpp+unit/test_attention_bf16.cpp"
   "test_attention_gradcheck|gradcheck,simd|unit/test_attention_gradcheck.cpp"
   "test_attention_packed|unit,simd|unit/test_attention_packed.cpp"
   "test_gemm|unit,simd|unit/test_gemm.cpp,unit/test_gemm_bf16.cpp"
