@@ -116,8 +116,13 @@ class Environment {
       owner_ = true;
     }
     provided_ = got;
-    check<DistributedError>(got >= want, "MPI provides thread level ", got, " but ", want,
-                            " was asked for (MPI_THREAD_FUNNELED = 1: only the main thread calls MPI)");
+    if (got < want) {
+      // The destructor of an object whose constructor throws never runs:
+      // finalize here, or the process would exit with MPI still initialized.
+      if (owner_) MPI_Finalize();
+      check<DistributedError>(false, "MPI provides thread level ", got, " but ", want,
+                              " was asked for (MPI_THREAD_FUNNELED = 1: only the main thread calls MPI)");
+    }
   }
   Environment(const Environment&) = delete;
   Environment& operator=(const Environment&) = delete;
