@@ -54,9 +54,11 @@
 #include <strata/nn/posembed.hpp>
 #include <strata/nn/transformer.hpp>
 #include <strata/ops/activation.hpp>
+#include <strata/ops/autocast.hpp>
 #include <strata/ops/dropout.hpp>
 #include <strata/ops/elementwise.hpp>
 #include <strata/ops/gemm.hpp>
+#include <strata/ops/gemm_bf16_kernels.hpp>
 #include <strata/ops/gemm_kernels.hpp>
 #include <strata/ops/index.hpp>
 #include <strata/ops/inplace.hpp>
@@ -189,12 +191,16 @@ int autograd_area() {
   return c.failed();
 }
 
-// Ops: matmul, softmax, norms, losses, indexing and joins.
+// Ops: matmul (also under bf16 autocast), softmax, norms, losses, indexing and joins.
 int ops() {
   consumer::Checks c("ops");
   Tensor<float> a = tensor<float>({1, 2, 3, 4, 5, 6}, {2, 3});
   Tensor<float> b = tensor<float>({1, 0, 0, 1, 1, 1}, {3, 2});
   c.expect(matmul(a, b).to_vector() == std::vector<float>{4, 5, 10, 11}, "matmul");
+  {
+    AutocastGuard bf16;  // small integers are exact in bf16: the same product
+    c.expect(matmul(a, b).to_vector() == std::vector<float>{4, 5, 10, 11}, "matmul under bf16 autocast");
+  }
   Tensor<float> s = softmax(a, 1);
   c.near(sum(s, 1).to_vector()[1], 1.0, 1e-6, "softmax rows sum to 1");
   c.near(max_abs_diff(log_softmax(a, 1), log(s)), 0.0, 1e-5, "log_softmax is log of softmax");
