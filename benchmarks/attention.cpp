@@ -52,18 +52,24 @@ strata::AttentionOptions<float> options(Mask m, int64_t n, strata::AttentionImpl
   return o;
 }
 
+// Random q, k, v [B, H, n, d] (leaves needing a gradient when `backward`)
+// and the backward's seed g.
+struct Inputs {
+  Tensor<float> q, k, v, g;
+};
+Inputs random_inputs(int64_t n, int64_t d, bool backward) {
+  strata::Generator gen(1);
+  Inputs in;
+  for (Tensor<float>* t : {&in.q, &in.k, &in.v, &in.g}) *t = strata::randn<float>({kB, kH, n, d}, gen);
+  if (backward)
+    for (Tensor<float>* t : {&in.q, &in.k, &in.v}) t->requires_grad_();
+  return in;
+}
+
 void bm_attention(benchmark::State& st, strata::AttentionImpl impl, Mask mask, bool backward, int64_t n, int64_t d) {
   strata::set_num_threads(kThreads);
-  strata::Generator gen(1);
-  Tensor<float> q = strata::randn<float>({kB, kH, n, d}, gen);
-  Tensor<float> k = strata::randn<float>({kB, kH, n, d}, gen);
-  Tensor<float> v = strata::randn<float>({kB, kH, n, d}, gen);
-  Tensor<float> g = strata::randn<float>({kB, kH, n, d}, gen);
-  if (backward) {
-    q.requires_grad_();
-    k.requires_grad_();
-    v.requires_grad_();
-  }
+  Inputs in = random_inputs(n, d, backward);
+  Tensor<float>&q = in.q, &k = in.k, &v = in.v, &g = in.g;
   strata::AttentionOptions<float> opt = options(mask, n, impl);
   strata::AttentionStats stats;
   auto once = [&] {
@@ -96,12 +102,8 @@ void bm_attention(benchmark::State& st, strata::AttentionImpl impl, Mask mask, b
 
 void bm_bf16_speedup(benchmark::State& st, bool backward, int64_t n, int64_t d) {
   strata::set_num_threads(kThreads);
-  strata::Generator gen(1);
-  Tensor<float> q = strata::randn<float>({kB, kH, n, d}, gen);
-  Tensor<float> k = strata::randn<float>({kB, kH, n, d}, gen);
-  Tensor<float> v = strata::randn<float>({kB, kH, n, d}, gen);
-  Tensor<float> g = strata::randn<float>({kB, kH, n, d}, gen);
-  if (backward) q.requires_grad_(), k.requires_grad_(), v.requires_grad_();
+  Inputs in = random_inputs(n, d, backward);
+  Tensor<float>&q = in.q, &k = in.k, &v = in.v, &g = in.g;
   auto once = [&](strata::Precision p) {
     const strata::AutocastGuard autocast(p);
     Tensor<float> out = strata::scaled_dot_product_attention(q, k, v);

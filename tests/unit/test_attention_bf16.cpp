@@ -25,12 +25,14 @@
 #include <strata/strata.hpp>
 
 #include "attention_test_helpers.hpp"
+#include "relative_error.hpp"
 
 namespace attention_bf16_test {
 
 using strata::AttentionOptions;
 using strata::AutocastGuard;
 using strata::Tensor;
+using strata_test::relative_error;
 
 // max over (b, h, i, j) of scale·Σ_d |q·k|: the score's magnitude sum (query head h reads KV head h / G).
 double max_score_magnitude(const Tensor<float>& q, const Tensor<float>& k, double scale) {
@@ -48,16 +50,6 @@ double max_score_magnitude(const Tensor<float>& q, const Tensor<float>& k, doubl
           m = std::max(m, scale * s);
         }
   return m;
-}
-
-double relative_error(const Tensor<float>& got, const Tensor<float>& want) {
-  const std::vector<float> g = got.to_vector(), w = want.to_vector();
-  double num = 0, den = 0;
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    num += (static_cast<double>(g[i]) - w[i]) * (static_cast<double>(g[i]) - w[i]);
-    den += static_cast<double>(w[i]) * w[i];
-  }
-  return std::sqrt(num / den);
 }
 
 struct Case {

@@ -13,24 +13,15 @@
 #include <strata/strata.hpp>
 
 #include "bitwise_equal.hpp"
+#include "relative_error.hpp"
 
 namespace autocast_test {
 
 using strata::AutocastGuard;
 using strata::Precision;
 using strata::Tensor;
+using strata_test::relative_error;
 using strata_test::bitwise_equal;
-
-// ‖got − want‖ / ‖want‖ (Frobenius).
-double relative_error(const Tensor<float>& got, const Tensor<float>& want) {
-  const std::vector<float> g = got.to_vector(), w = want.to_vector();
-  double num = 0, den = 0;
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    num += (static_cast<double>(g[i]) - w[i]) * (static_cast<double>(g[i]) - w[i]);
-    den += static_cast<double>(w[i]) * w[i];
-  }
-  return std::sqrt(num / den);
-}
 
 Tensor<float> bf16_gemm(const Tensor<float>& a, const Tensor<float>& b) {  // a [n, k] · b [k, m], contiguous
   const int64_t n = a.shape()[0], k = a.shape()[1], m = b.shape()[1];
