@@ -5,11 +5,14 @@
 // random inputs, and thread-count helpers.
 #include <strata/strata.hpp>
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <limits>
 #include <random>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
@@ -82,6 +85,37 @@ auto with_threads(int n, F f) {
   auto r = f();
   strata::set_num_threads(old);
   return r;
+}
+
+// Every element of C through element(i, j), which returns what is wrong
+// with C(i, j) or "" when it holds, and C's padding still the sentinel: one
+// expectation that counts the failures and names the first.
+template <class F>
+void expect_elements(const Problem& p, const Stored& out, F element) {
+  const Case& c = p.c;
+  int64_t bad = 0;
+  std::string first;
+  for (int64_t i = 0; i < c.m; ++i) {
+    for (int64_t j = 0; j < c.n; ++j)
+      if (std::string what = element(i, j); !what.empty() && bad++ == 0)
+        first = "C(" + std::to_string(i) + "," + std::to_string(j) + ") = " + std::to_string(out.at(i, j)) + ", " + what;
+    for (int64_t j = c.n; j < out.ld; ++j)
+      if (out.at(i, j) != kSentinel && bad++ == 0)
+        first = "padding of C written at (" + std::to_string(i) + "," + std::to_string(j) + ")";
+  }
+  EXPECT_EQ(bad, 0) << describe(c) << ": " << first;
+}
+
+// Every m from 1 to 70 (all row-edge micro-tiles, 1..5 panels), each meeting
+// every width of ns once and the depths of ks in turn: check(case, seed).
+template <class F>
+void sweep_small_shapes(bool ta, bool tb, std::span<const int64_t> ns, std::span<const int64_t> ks, F check) {
+  uint32_t seed = 1;
+  for (int64_t m = 1; m <= 70; ++m)
+    for (std::size_t t = 0; t < ns.size(); ++t)
+      check(Case{ta, tb, m, ns[(t + static_cast<std::size_t>(m)) % ns.size()],
+                 ks[(t + 3 * static_cast<std::size_t>(m)) % ks.size()]},
+            seed++);
 }
 
 }  // namespace strata_test::gemm

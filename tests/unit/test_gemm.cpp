@@ -50,34 +50,21 @@ Stored run(const Problem& p) {
 // C must still hold the sentinel.
 void check(const Problem& p, const Stored& out) {
   const Case& c = p.c;
-  int64_t bad = 0;
-  std::string first;
-  for (int64_t i = 0; i < c.m; ++i) {
-    for (int64_t j = 0; j < c.n; ++j) {
-      double sum = 0, mag = 0;
-      for (int64_t q = 0; q < c.k; ++q) {
-        double x = c.ta ? p.a.at(q, i) : p.a.at(i, q);
-        double y = c.tb ? p.b.at(j, q) : p.b.at(q, j);
-        sum += x * y;
-        mag += std::fabs(x * y);
-      }
-      double old = c.beta == 0.0f ? 0.0 : static_cast<double>(p.c0.at(i, j));
-      double want = c.alpha * sum + c.beta * old;
-      double bound = std::fabs(c.alpha) * mag + std::fabs(c.beta * old);
-      double tol = 2.0 * (static_cast<double>(c.k) + 2.0) * FLT_EPSILON * bound;
-      double got = out.at(i, j);
-      if (!(std::fabs(got - want) <= tol + 1e-30)) {
-        if (bad++ == 0)
-          first = "C(" + std::to_string(i) + "," + std::to_string(j) + ") = " + std::to_string(got) + ", want " +
-                  std::to_string(want) + " +- " + std::to_string(tol);
-      }
+  strata_test::gemm::expect_elements(p, out, [&](int64_t i, int64_t j) -> std::string {
+    double sum = 0, mag = 0;
+    for (int64_t q = 0; q < c.k; ++q) {
+      double x = c.ta ? p.a.at(q, i) : p.a.at(i, q);
+      double y = c.tb ? p.b.at(j, q) : p.b.at(q, j);
+      sum += x * y;
+      mag += std::fabs(x * y);
     }
-    for (int64_t j = c.n; j < out.ld; ++j)
-      if (out.at(i, j) != kSentinel) {
-        if (bad++ == 0) first = "padding of C written at (" + std::to_string(i) + "," + std::to_string(j) + ")";
-      }
-  }
-  EXPECT_EQ(bad, 0) << describe(c) << ": " << first;
+    double old = c.beta == 0.0f ? 0.0 : static_cast<double>(p.c0.at(i, j));
+    double want = c.alpha * sum + c.beta * old;
+    double bound = std::fabs(c.alpha) * mag + std::fabs(c.beta * old);
+    double tol = 2.0 * (static_cast<double>(c.k) + 2.0) * FLT_EPSILON * bound;
+    if (std::fabs(out.at(i, j) - want) <= tol + 1e-30) return "";
+    return "want " + std::to_string(want) + " +- " + std::to_string(tol);
+  });
 }
 
 void run_and_check(const Case& c, uint32_t seed) {
@@ -95,15 +82,7 @@ TEST_P(GemmTrans, SmallShapesAroundTheMicroTile) {
   auto [ta, tb] = GetParam();
   const int64_t ns[] = {1, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33, 48, 63, 64, 65, 70};
   const int64_t ks[] = {0, 1, 2, 5, 16, 17, 33};
-  uint32_t seed = 1;
-  for (int64_t m = 1; m <= 70; ++m) {
-    // Each m meets every width once and two depths, cycling through the lists.
-    for (std::size_t t = 0; t < std::size(ns); ++t) {
-      int64_t n = ns[(t + static_cast<std::size_t>(m)) % std::size(ns)];
-      int64_t k = ks[(t + 3 * static_cast<std::size_t>(m)) % std::size(ks)];
-      run_and_check({ta, tb, m, n, k}, seed++);
-    }
-  }
+  strata_test::gemm::sweep_small_shapes(ta, tb, ns, ks, run_and_check);
 }
 
 // Shapes with partial tiles in both directions, several K blocks (k > kKC),

@@ -64,42 +64,30 @@ Stored run(const Problem& p) { return run(p, p.a.v.data(), p.b.v.data()); }
 
 void check(const Problem& p, const Stored& out) {
   const Case& c = p.c;
-  int64_t bad = 0;
-  std::string first;
-  auto fail = [&](const std::string& what) {
-    if (bad++ == 0) first = what;
-  };
-  for (int64_t i = 0; i < c.m; ++i) {
-    for (int64_t j = 0; j < c.n; ++j) {
-      double rounded = 0, rounded_mag = 0, exact = 0, exact_mag = 0;
-      for (int64_t q = 0; q < c.k; ++q) {
-        const float x = c.ta ? p.a.at(q, i) : p.a.at(i, q);
-        const float y = c.tb ? p.b.at(j, q) : p.b.at(q, j);
-        const double xr = bf16_round(x), yr = bf16_round(y);
-        rounded += xr * yr;
-        rounded_mag += std::fabs(xr * yr);
-        exact += static_cast<double>(x) * y;
-        exact_mag += std::fabs(static_cast<double>(x) * y);
-      }
-      const double old = c.beta == 0.0f ? 0.0 : static_cast<double>(p.c0.at(i, j));
-      const double sum_tol = 2.0 * (static_cast<double>(c.k) + 2.0) * FLT_EPSILON *
-                             (std::fabs(c.alpha) * rounded_mag + std::fabs(c.beta * old));
-      const double got = out.at(i, j);
-      const double want = c.alpha * rounded + c.beta * old;
-      if (!(std::fabs(got - want) <= sum_tol + 1e-30))
-        fail("C(" + std::to_string(i) + "," + std::to_string(j) + ") = " + std::to_string(got) + ", the rounded " +
-             "operands' product " + std::to_string(want) + " +- " + std::to_string(sum_tol));
-      const double want_exact = c.alpha * exact + c.beta * old;
-      const double tol = (std::ldexp(1.0, -7) + std::ldexp(1.0, -16)) * std::fabs(c.alpha) * exact_mag + sum_tol;
-      if (!(std::fabs(got - want_exact) <= tol + 1e-30))
-        fail("C(" + std::to_string(i) + "," + std::to_string(j) + ") = " + std::to_string(got) + ", the exact " +
-             "product " + std::to_string(want_exact) + " +- " + std::to_string(tol));
+  strata_test::gemm::expect_elements(p, out, [&](int64_t i, int64_t j) -> std::string {
+    double rounded = 0, rounded_mag = 0, exact = 0, exact_mag = 0;
+    for (int64_t q = 0; q < c.k; ++q) {
+      const float x = c.ta ? p.a.at(q, i) : p.a.at(i, q);
+      const float y = c.tb ? p.b.at(j, q) : p.b.at(q, j);
+      const double xr = bf16_round(x), yr = bf16_round(y);
+      rounded += xr * yr;
+      rounded_mag += std::fabs(xr * yr);
+      exact += static_cast<double>(x) * y;
+      exact_mag += std::fabs(static_cast<double>(x) * y);
     }
-    for (int64_t j = c.n; j < out.ld; ++j)
-      if (out.at(i, j) != strata_test::gemm::kSentinel)
-        fail("padding of C written at (" + std::to_string(i) + "," + std::to_string(j) + ")");
-  }
-  EXPECT_EQ(bad, 0) << describe(c) << ": " << first;
+    const double old = c.beta == 0.0f ? 0.0 : static_cast<double>(p.c0.at(i, j));
+    const double sum_tol = 2.0 * (static_cast<double>(c.k) + 2.0) * FLT_EPSILON *
+                           (std::fabs(c.alpha) * rounded_mag + std::fabs(c.beta * old));
+    const double got = out.at(i, j);
+    const double want = c.alpha * rounded + c.beta * old;
+    if (!(std::fabs(got - want) <= sum_tol + 1e-30))
+      return "the rounded operands' product " + std::to_string(want) + " +- " + std::to_string(sum_tol);
+    const double want_exact = c.alpha * exact + c.beta * old;
+    const double tol = (std::ldexp(1.0, -7) + std::ldexp(1.0, -16)) * std::fabs(c.alpha) * exact_mag + sum_tol;
+    if (!(std::fabs(got - want_exact) <= tol + 1e-30))
+      return "the exact product " + std::to_string(want_exact) + " +- " + std::to_string(tol);
+    return "";
+  });
 }
 
 void run_and_check(const Case& c, uint32_t seed) {
@@ -116,14 +104,7 @@ TEST_P(GemmBf16Trans, SmallShapesAroundTheMicroTile) {
   auto [ta, tb] = GetParam();
   const int64_t ns[] = {1, 2, 7, 15, 16, 17, 31, 32, 33, 48, 63, 64, 65, 70};
   const int64_t ks[] = {0, 1, 2, 3, 5, 16, 31, 32, 33, 34};
-  uint32_t seed = 1;
-  for (int64_t m = 1; m <= 70; ++m) {
-    for (std::size_t t = 0; t < std::size(ns); ++t) {
-      int64_t n = ns[(t + static_cast<std::size_t>(m)) % std::size(ns)];
-      int64_t k = ks[(t + 3 * static_cast<std::size_t>(m)) % std::size(ks)];
-      run_and_check({ta, tb, m, n, k}, seed++);
-    }
-  }
+  strata_test::gemm::sweep_small_shapes(ta, tb, ns, ks, run_and_check);
 }
 
 // Several K blocks (768 elements each, odd and even remainders), several
