@@ -11,8 +11,8 @@
 //   (the last term for fp32 sums and the exp2 polynomial).
 //
 // That bound is a worst case; the output is also held to 2^-6 of its norm.
-// Gradients, through five rounded products each, are held to 2^-4 of their
-// norm (a sanity bound: measured errors are a few 1e-3), and must differ
+// Gradients, through five rounded products each, are held to 2^-6 of the
+// double reference's norm (measured errors are a few 1e-3), and must differ
 // from fp32's (bf16 is on). The bf16 passes are bitwise the same on 1 and 2
 // threads. The portable build runs the rounding fallback through the same tests.
 #include <gtest/gtest.h>
@@ -59,7 +59,7 @@ struct Case {
 };
 
 // Output against the double reference within the bound above; gradients
-// against fp32 flash within 2^-4 and not equal to them.
+// against the double reference within 2^-6 and not equal to fp32 flash's.
 void check(const Case& c) {
   SCOPED_TRACE(c.name);
   strata::Generator gen(17);
@@ -83,8 +83,9 @@ void check(const Case& c) {
   od.key_lengths = o.key_lengths;
   od.impl = strata::AttentionImpl::reference;
   const double scale = 1.0 / std::sqrt(static_cast<double>(c.D));
-  const Tensor<double> want =
-      strata::scaled_dot_product_attention(q.to<double>(), k.to<double>(), v.to<double>(), od);
+  const Tensor<double> qd = q.to<double>().requires_grad_(), kd = k.to<double>().requires_grad_(),
+                       vd = v.to<double>().requires_grad_();
+  const Tensor<double> want = strata::scaled_dot_product_attention(qd, kd, vd, od);
 
   auto leaf = [](const Tensor<float>& t) { return t.detach().clone().requires_grad_(); };
   Tensor<float> q16 = leaf(q), k16 = leaf(k), v16 = leaf(v), q32 = leaf(q), k32 = leaf(k), v32 = leaf(v);
@@ -110,12 +111,20 @@ void check(const Case& c) {
   const Tensor<float> seed = strata::randn<float>(out32.shape(), gen);
   out16.backward(seed);  // outside the guard: the node keeps bf16
   out32.backward(seed);
-  const std::pair<const char*, std::pair<Tensor<float>, Tensor<float>>> grads[] = {
-      {"dq", {q16.grad(), q32.grad()}}, {"dk", {k16.grad(), k32.grad()}}, {"dv", {v16.grad(), v32.grad()}}};
-  for (const auto& [name, g] : grads) {
-    const double e = relative_error(g.first, g.second);
-    EXPECT_LE(e, 1.0 / 16) << name;
-    EXPECT_GT(e, 0.0) << name << ": bf16 changed nothing";
+  want.backward(seed.to<double>());
+  struct Grad {
+    const char* name;
+    Tensor<float> bf16, fp32;
+    Tensor<double> exact;
+  };
+  const Grad grads[] = {{"dq", q16.grad(), q32.grad(), qd.grad()},
+                        {"dk", k16.grad(), k32.grad(), kd.grad()},
+                        {"dv", v16.grad(), v32.grad(), vd.grad()}};
+  for (const Grad& g : grads) {
+    const double e = relative_error(g.bf16, g.exact.to<float>());
+    EXPECT_LE(e, std::ldexp(1.0, -6)) << g.name << " off the double reference";
+    EXPECT_GT(relative_error(g.bf16, g.fp32), 0.0) << g.name << ": bf16 changed nothing";
+    std::printf("%s: %s relative error %.2e\n", c.name.c_str(), g.name, e);
   }
 }
 
@@ -127,6 +136,11 @@ TEST(AttentionBf16, EveryMaskKindWithinTheRoundingBound) {
   check({"boolean mask", 2, 2, 2, 64, 80, 16, false, false, true});
   check({"key lengths", 3, 2, 2, 50, 70, 32, false, false, false, true});
   check({"GQA", 1, 4, 2, 66, 66, 32, true});
+  // Odd sizes leave a pair half empty in every operand: the last feature,
+  // key and query.
+  check({"odd sizes", 1, 2, 2, 67, 75, 33});
+  check({"one KV head, D = 80", 1, 2, 1, 70, 70, 80, true});
+  check({"D = 128", 1, 2, 2, 64, 64, 128});
 }
 
 TEST(AttentionBf16, PackedOpWithinTheRoundingBoundOfTheUnpackedOne) {

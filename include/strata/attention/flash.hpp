@@ -23,9 +23,12 @@
 ///
 /// Under bf16 autocast (ops/autocast.hpp) the seven tile products (Q·Kᵀ and
 /// P·V forward; Q·Kᵀ, dO·Vᵀ, Pᵀ·dO, dS·K, dSᵀ·Q backward) take their operands
-/// rounded to bf16 and accumulate in fp32, through the packed bf16 GEMM's
-/// task on the calling thread (gemm.hpp); the softmax, its statistics, the
-/// log-sum-exp, dS and every accumulator stay fp32.
+/// rounded to bf16 and accumulate in fp32: on AVX512-BF16 through the pair
+/// kernels of bf16_tiles.hpp, each operand packed once where the fp32 pass
+/// reads it in place (Bf16ForwardTiles, Bf16BackwardTiles), elsewhere through
+/// rounded copies and the fp32 kernels. The softmax, its statistics, the
+/// log-sum-exp, dS and every accumulator stay fp32. The two passes differ
+/// only in how they multiply a tile (ForwardTiles, BackwardTiles).
 ///
 /// Operands are read where they lie (HeadView): a head's rows need only be
 /// contiguous, so the [B,H,N,D] transposes of [B,N,H,D] projections and the
@@ -36,6 +39,7 @@
 /// head merge, no scattered slice gradients.
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -51,6 +55,7 @@
 #include "../ops/gemm.hpp"
 #include "../ops/tensor_ops.hpp"
 #include "../ops/reduce.hpp"
+#include "bf16_tiles.hpp"
 #include "options.hpp"
 #include "tile_kernels.hpp"
 
@@ -80,7 +85,7 @@ inline int64_t task_grain(int64_t task_flops) {
 // than the tile's arithmetic. slot tells apart buffers live at the same time.
 template <class T>
 T* thread_scratch(int slot, std::size_t n) {
-  thread_local std::vector<T> bufs[8];
+  thread_local std::vector<T> bufs[10];
   std::vector<T>& b = bufs[slot];
   if (b.size() < n) b.resize(n);
   return b.data();
@@ -165,15 +170,14 @@ struct FlashArgs {
   HeadView<const T> q;       // [B,H,N,D]
   HeadView<const T> k;       // [B,Hkv,M,D]
   HeadView<const T> v;
-  const T* qs = nullptr;     // backward: scale·log2(e)·Q [B,H,N,D]
   const T* bias = nullptr;   // null when there is none
   Strides bias_st;
   bool bf16 = false;         // tile products in bf16 with fp32 accumulation (float only)
 };
 
 // Operands of one tile product rounded to bf16 and widened back, in this
-// thread's scratch (slot 6 or 7): the fallback where the build has no
-// AVX512-BF16 kernel. rows×cols of src, row stride ld, stored densely.
+// thread's scratch (slot 6 or 7): bf16 where the build has no AVX512-BF16
+// kernel. rows×cols of src, row stride ld, stored densely.
 inline const float* bf16_rounded_tile(int slot, const float* src, int64_t rows, int64_t cols, int64_t ld) {
   float* dst = thread_scratch<float>(slot, static_cast<std::size_t>(std::max<int64_t>(rows * cols, 1)));
   for (int64_t i = 0; i < rows; ++i)
@@ -182,29 +186,18 @@ inline const float* bf16_rounded_tile(int slot, const float* src, int64_t rows, 
 }
 
 // C[r×c] (+)= op(A)·B on one tile, A [r×k] (stored k×r with trans_a), B
-// [k×c], all with row strides: the fp32 tile kernels, or with a.bf16 the
-// bf16 product (the packed bf16 GEMM's task, single-threaded).
+// [k×c], all with row strides: the fp32 tile kernels, on operands rounded
+// to bf16 first when a.bf16 (in builds with AVX512-BF16, bf16 passes take
+// the pair kernels of bf16_tiles.hpp instead: Bf16ForwardTiles below).
 template <class T>
 void tile_product(const FlashArgs<T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const T* x, int64_t lda,
                   const T* y, int64_t ldb, T* cm, int64_t ldc, bool accumulate) {
   if constexpr (std::is_same_v<T, float>) {
     if (a.bf16) {
-#if defined(STRATA_GEMM_PACKED_BF16)
-      if (r > 0 && c > 0 && k > 0) {
-        // The pack buffers of a tile are a few KiB, allocated at the first
-        // tile of each thread and kept; if even that fails, the throw inside
-        // the parallel region ends the program.
-        if (!gemm_f32::task<gemm_f32::Bf16Kernel>(trans_a, false, r, c, k, 1.0f, x, lda, y, ldb,
-                                                  accumulate ? 1.0f : 0.0f, cm, ldc))
-          throw std::bad_alloc();
-        return;
-      }
-#else
       x = trans_a ? bf16_rounded_tile(6, x, k, r, lda) : bf16_rounded_tile(6, x, r, k, lda);
       lda = trans_a ? r : k;
       y = bf16_rounded_tile(7, y, k, c, ldb);
       ldb = c;
-#endif
     }
   }
   if (trans_a) gemm_tile_tn(r, c, k, x, lda, y, ldb, cm, ldc, accumulate);
@@ -264,35 +257,127 @@ void finish_scores(const FlashArgs<T>& a, TileKind kind, int64_t b, int64_t h, i
   }
 }
 
+// How the forward multiplies a tile, in fp32 (or through rounded copies, in
+// bf16 without AVX512-BF16): the query tile is scaled and transposed once
+// per task, Sᵀ = K·(scale·log2e·Q)ᵀ reads K where it lies, and O += P·V
+// reads Pᵀ through the Aᵀ·B kernel, so nothing is transposed back.
+template <class T>
+struct ForwardTiles {
+  struct Shared {
+    explicit Shared(const FlashArgs<T>&) {}
+  };
+  const FlashArgs<T>& a;
+  const int64_t D;
+  T* qtr;  // [D][query]
+
+  ForwardTiles(const FlashArgs<T>& args, const Shared&)
+      : a(args), D(args.plan->d.D), qtr(thread_scratch<T>(2, static_cast<std::size_t>(D * kTileQ))) {}
+  void begin(int64_t b, int64_t h, int64_t i0, int64_t nr) {
+    transpose_rows(a.q.row(b, h, i0), a.q.sn, nr, D, qtr, kTileQ, a.score_mul);
+  }
+  // st [key][query] = Sᵀ of keys j0 .. j0+nc
+  void scores(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, T* st) {
+    tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
+  }
+  // acc [query][D] += P·V, P = stᵀ
+  void add_pv(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, const T* st, T* acc) {
+    tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true);
+  }
+};
+
+#if defined(STRATA_GEMM_PACKED_BF16)
+// The forward's tiles in bf16 on AVX512-BF16: per task the scaled query tile
+// as feature pairs (the B operand of Sᵀ = K·Qᵀ), per tile the probabilities
+// as key pairs (the A operand of O += P·V), and K as rows of feature pairs
+// and V as key pairs for the task's KV head, packed by each thread once per
+// head it reads in a call (consecutive tasks read the same head). No
+// separate packing pass: at GeoLAM's short sequences its barrier would cost
+// more than packing a head twice.
+struct Bf16ForwardTiles {
+  using Pair = bf16::Pair;
+  struct Shared {
+    uint64_t call;  // tells this call's packed heads from an earlier call's
+    explicit Shared(const FlashArgs<float>&) : call(next_call()) {}
+  };
+  struct PackedHead {
+    uint64_t call = 0;
+    int64_t head = -1;  // b·Hkv + kvh
+  };
+  static uint64_t next_call() {
+    static std::atomic<uint64_t> calls{0};
+    return calls.fetch_add(1, std::memory_order_relaxed) + 1;
+  }
+  static PackedHead& packed_head() {
+    thread_local PackedHead h;
+    return h;
+  }
+
+  const FlashArgs<float>& a;
+  const Shared& s;
+  const int64_t D, Dp, M, G, Hkv;
+  float* qtr;     // [D][query], fp32
+  Pair* qtp;      // [Dp][query]
+  Pair* pp;       // [key pair][query]
+  Pair* k_rows;   // [M][Dp] of the packed head
+  Pair* v_pairs;  // [key pair][D]
+
+  Bf16ForwardTiles(const FlashArgs<float>& args, const Shared& shared)
+      : a(args), s(shared), D(args.plan->d.D), Dp(bf16::pairs_of(D)), M(args.plan->d.M), G(args.plan->d.group()),
+        Hkv(args.plan->d.Hkv), qtr(thread_scratch<float>(2, static_cast<std::size_t>(D * kTileQ))),
+        qtp(thread_scratch<Pair>(0, static_cast<std::size_t>(Dp * kTileQ))),
+        pp(thread_scratch<Pair>(1, static_cast<std::size_t>(kTileK / 2 * kTileQ))),
+        k_rows(thread_scratch<Pair>(2, static_cast<std::size_t>(M * Dp))),
+        v_pairs(thread_scratch<Pair>(3, static_cast<std::size_t>(bf16::pairs_of(M) * D))) {}
+  void begin(int64_t b, int64_t h, int64_t i0, int64_t nr) {
+    PackedHead& ph = packed_head();
+    const int64_t kvh = h / G;
+    if (ph.call != s.call || ph.head != b * Hkv + kvh) {
+      bf16::row_pairs(a.k.row(b, kvh, 0), a.k.sn, M, D, 1.0f, k_rows, Dp);
+      bf16::column_pairs(a.v.row(b, kvh, 0), a.v.sn, M, D, v_pairs, D);
+      ph = {s.call, b * Hkv + kvh};
+    }
+    transpose_rows(a.q.row(b, h, i0), a.q.sn, nr, D, qtr, kTileQ, a.score_mul);
+    bf16::column_pairs(qtr, kTileQ, D, nr, qtp, kTileQ);
+  }
+  void scores(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, float* st) {
+    bf16::product(nc, nr, Dp, k_rows + j0 * Dp, Dp, 1, qtp, kTileQ, st, kTileQ, false);
+  }
+  void add_pv(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, const float* st, float* acc) {
+    bf16::column_pairs(st, kTileQ, nc, nr, pp, kTileQ);
+    bf16::product(nr, D, bf16::pairs_of(nc), pp, 1, kTileQ, v_pairs + j0 / 2 * D, D, acc, D, true);
+  }
+};
+#endif
+
 // out [B,H,N,D] (any dense-row layout), lse [B,H,N] (base 2);
 // computed[task], skipped[task]: tiles.
 //
-// A tile's scores are kept transposed, keys × queries: S^T = K·(scale·log2e·Q)ᵀ
-// with the query tile scaled and transposed once per task (the scale and
-// log2(e) then cost nothing per score). The softmax statistics are then
-// reductions down columns, one query per vector lane: no horizontal
-// reduction, and one 2^x for a whole vector of row rescale factors. P·V reads
-// P^T through the Aᵀ·B kernel, so nothing is transposed back. Each score is
-// still the sum over d in order of the same products as in the backward's
-// row-major tile, so both passes see the same bits.
-template <class T>
+// A tile's scores are kept transposed, keys × queries (Tiles::scores), with
+// the scale and log2(e) folded into the query tile once per task, so they
+// cost nothing per score. The softmax statistics are then reductions down
+// columns, one query per vector lane: no horizontal reduction, and one 2^x
+// for a whole vector of row rescale factors. Each score is still the sum
+// over d in order of the same products as in the backward's row-major tile,
+// so both passes see the same bits.
+template <class Tiles, class T>
 void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_t* computed, int64_t* skipped) {
   const AttnDims& d = a.plan->d;
   const int64_t D = d.D, N = d.N, M = d.M, G = d.group();
   const int64_t nqt = ceil_div(N, kTileQ), nkt = ceil_div(M, kTileK);
   const int64_t tasks = d.B * d.H * nqt;
+  const typename Tiles::Shared shared(a);
   parallel_for(tasks, task_grain(4 * std::min(kTileQ, N) * M * D), [&](int64_t lo, int64_t hi) {
     T* st = thread_scratch<T>(0, static_cast<std::size_t>(kTileK * kTileQ));  // [key][query]
     T* acc = thread_scratch<T>(1, static_cast<std::size_t>(kTileQ * D));      // [query][D], unnormalized
-    T* qtr = thread_scratch<T>(2, static_cast<std::size_t>(D * kTileQ));      // [D][query]
     T* m = thread_scratch<T>(3, static_cast<std::size_t>(kTileQ));
     T* l = thread_scratch<T>(4, static_cast<std::size_t>(kTileQ));
     T* alpha = thread_scratch<T>(5, static_cast<std::size_t>(kTileQ));
+    Tiles tiles(a, shared);
     for (int64_t t = lo; t < hi; ++t) {
       int64_t bh = t / nqt, b = bh / d.H, h = bh % d.H, kvh = h / G;
       int64_t qt = zigzag(t % nqt, nqt);
       int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
-      transpose_rows(a.q.row(b, h, i0), a.q.sn, nr, D, qtr, kTileQ, a.score_mul);
+      tiles.begin(b, h, i0, nr);
       std::fill(acc, acc + nr * D, T(0));
       std::fill(m, m + nr, -std::numeric_limits<T>::infinity());
       std::fill(l, l + nr, T(0));
@@ -305,12 +390,12 @@ void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_
           continue;
         }
         ++done;
-        tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
+        tiles.scores(b, kvh, j0, nc, nr, st);
         finish_scores(a, kind, b, h, i0, nr, j0, nc, st, 1, kTileQ, false);
         softmax_columns(st, kTileQ, nc, nr, m, l, alpha);
         for (int64_t r = 0; r < nr; ++r)
           if (alpha[r] != T(1)) scale_row(acc + r * D, D, alpha[r]);
-        tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true);  // O += P·V
+        tiles.add_pv(b, kvh, j0, nc, nr, st, acc);
       }
       T* o = out.row(b, h, i0);
       for (int64_t r = 0; r < nr; ++r) {
@@ -342,8 +427,128 @@ struct FlashGradViews {
   T* dsb = nullptr;
 };
 
-// o, go: [B,H,N,D] (any dense-row layout), lse [B,H,N].
+// How the backward multiplies a (query tile, key tile) pair in fp32 (or
+// through rounded copies, in bf16 without AVX512-BF16): the scaled queries
+// as one contiguous copy per call, K and V transposed per key tile of a task,
+// at the first query tile that reads it (so the blocks are made in, and read
+// from, that core's L1), everything else where it lies.
 template <class T>
+struct BackwardTiles {
+  struct Shared {
+    Tensor<T> qs;  // scale·log2(e)·Q [B,H,N,D]: the same products as the forward's scores
+    explicit Shared(const FlashArgs<T>& a) : qs(scaled_copy(a.q, a.plan->d, a.score_mul)) {}
+  };
+  const FlashArgs<T>& a;
+  const Shared& s;
+  const HeadView<const T> go;
+  const int64_t D, N;
+  T* kt_tile;  // [D][key]
+  T* vt_tile;
+  const T* k_tile = nullptr;  // the key tile's rows of K, where they lie
+
+  BackwardTiles(const FlashArgs<T>& args, const Shared& shared, HeadView<const T> g)
+      : a(args), s(shared), go(g), D(args.plan->d.D), N(args.plan->d.N),
+        kt_tile(thread_scratch<T>(2, static_cast<std::size_t>(D * kTileK))),
+        vt_tile(thread_scratch<T>(3, static_cast<std::size_t>(D * kTileK))) {}
+  template <class Owns>
+  void begin_task(int64_t, int64_t, int64_t, const Owns&) {}
+  void keys(int64_t b, int64_t kvh, int64_t j0, int64_t nc) {
+    k_tile = a.k.row(b, kvh, j0);
+    pack_key_tile(k_tile, a.k.sn, nc, D, kt_tile);
+    pack_key_tile(a.v.row(b, kvh, j0), a.v.sn, nc, D, vt_tile);
+  }
+  // p [query][key] = S, dp = dO·Vᵀ, all kTileK columns
+  void scores(int64_t b, int64_t h, int64_t i0, int64_t nr, T* p) {
+    tile_product(a, false, nr, kTileK, D, s.qs.data() + ((b * a.plan->d.H + h) * N + i0) * D, D, kt_tile, kTileK, p,
+                 kTileK, false);
+  }
+  void grad_probs(int64_t b, int64_t h, int64_t i0, int64_t nr, T* dp) {
+    tile_product(a, false, nr, kTileK, D, go.row(b, h, i0), go.sn, vt_tile, kTileK, dp, kTileK, false);
+  }
+  // dv [key][D] += Pᵀ·dO
+  void add_dv(int64_t b, int64_t h, int64_t i0, int64_t nr, int64_t nc, const T* p, T* dv, int64_t ldv) {
+    tile_product(a, true, nc, D, nr, p, kTileK, go.row(b, h, i0), go.sn, dv, ldv, true);
+  }
+  // dq += dS·K, dk += dSᵀ·Q (ds already times the softmax scale)
+  void add_dq_dk(int64_t b, int64_t h, int64_t i0, int64_t nr, int64_t nc, const T* ds, T* dq, int64_t ldq, T* dk,
+                 int64_t ldk) {
+    tile_product(a, false, nr, D, nc, ds, kTileK, k_tile, a.k.sn, dq, ldq, true);
+    tile_product(a, true, nc, D, nr, ds, kTileK, a.q.row(b, h, i0), a.q.sn, dk, ldk, true);
+  }
+};
+
+#if defined(STRATA_GEMM_PACKED_BF16)
+// The backward's tiles in bf16 on AVX512-BF16. Per task, for each query tile
+// it owns: the scaled queries and dO as rows of feature pairs (the A
+// operands of S and dP), dO and Q as query pairs (the B operands of dV and
+// dK). Per key tile: Kᵀ and Vᵀ as feature pairs (the B operands of S and
+// dP), K as key pairs (dQ's B). Per tile: Pᵀ and dSᵀ as query pairs, dS as
+// rows of key pairs.
+struct Bf16BackwardTiles {
+  using Pair = bf16::Pair;
+  struct Shared {
+    explicit Shared(const FlashArgs<float>&) {}
+  };
+  const FlashArgs<float>& a;
+  const HeadView<const float> go;
+  const int64_t D, Dp;
+  Pair *qs_rows, *go_rows, *go_pairs, *q_pairs;  // [N][Dp], [N][Dp], [Np][D], [Np][D]
+  Pair *kt_pairs, *vt_pairs, *k_pairs;           // [Dp][key], [Dp][key], [key pair][D]
+  Pair *t_pairs, *ds_rows;                       // [query pair][key], [query][key pair]
+
+  Bf16BackwardTiles(const FlashArgs<float>& args, const Shared&, HeadView<const float> g)
+      : a(args), go(g), D(args.plan->d.D), Dp(bf16::pairs_of(args.plan->d.D)) {
+    const auto n = static_cast<std::size_t>(args.plan->d.N);
+    const auto rows = n * static_cast<std::size_t>(Dp), pairs = (n / 2 + 1) * static_cast<std::size_t>(D);
+    qs_rows = thread_scratch<Pair>(0, rows);
+    go_rows = thread_scratch<Pair>(1, rows);
+    go_pairs = thread_scratch<Pair>(2, pairs);
+    q_pairs = thread_scratch<Pair>(3, pairs);
+    kt_pairs = thread_scratch<Pair>(4, static_cast<std::size_t>(Dp * kTileK));
+    vt_pairs = thread_scratch<Pair>(5, static_cast<std::size_t>(Dp * kTileK));
+    k_pairs = thread_scratch<Pair>(6, static_cast<std::size_t>(kTileK / 2 * D));
+    t_pairs = thread_scratch<Pair>(7, static_cast<std::size_t>(kTileQ / 2 * kTileK));
+    ds_rows = thread_scratch<Pair>(8, static_cast<std::size_t>(kTileQ * kTileK / 2));
+  }
+  template <class Owns>
+  void begin_task(int64_t b, int64_t h, int64_t nqt, const Owns& owns) {
+    const int64_t N = a.plan->d.N;
+    for (int64_t qt = 0; qt < nqt; ++qt) {
+      if (!owns(qt)) continue;
+      const int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
+      bf16::row_pairs(a.q.row(b, h, i0), a.q.sn, nr, D, a.score_mul, qs_rows + i0 * Dp, Dp);
+      bf16::row_pairs(go.row(b, h, i0), go.sn, nr, D, 1.0f, go_rows + i0 * Dp, Dp);
+      bf16::column_pairs(go.row(b, h, i0), go.sn, nr, D, go_pairs + i0 / 2 * D, D);
+      bf16::column_pairs(a.q.row(b, h, i0), a.q.sn, nr, D, q_pairs + i0 / 2 * D, D);
+    }
+  }
+  void keys(int64_t b, int64_t kvh, int64_t j0, int64_t nc) {
+    bf16::transposed_pairs(a.k.row(b, kvh, j0), a.k.sn, nc, D, kt_pairs);
+    bf16::transposed_pairs(a.v.row(b, kvh, j0), a.v.sn, nc, D, vt_pairs);
+    bf16::column_pairs(a.k.row(b, kvh, j0), a.k.sn, nc, D, k_pairs, D);
+  }
+  void scores(int64_t, int64_t, int64_t i0, int64_t nr, float* p) {
+    bf16::product(nr, kTileK, Dp, qs_rows + i0 * Dp, Dp, 1, kt_pairs, kTileK, p, kTileK, false);
+  }
+  void grad_probs(int64_t, int64_t, int64_t i0, int64_t nr, float* dp) {
+    bf16::product(nr, kTileK, Dp, go_rows + i0 * Dp, Dp, 1, vt_pairs, kTileK, dp, kTileK, false);
+  }
+  void add_dv(int64_t, int64_t, int64_t i0, int64_t nr, int64_t nc, const float* p, float* dv, int64_t ldv) {
+    bf16::column_pairs(p, kTileK, nr, nc, t_pairs, kTileK);
+    bf16::product(nc, D, bf16::pairs_of(nr), t_pairs, 1, kTileK, go_pairs + i0 / 2 * D, D, dv, ldv, true);
+  }
+  void add_dq_dk(int64_t, int64_t, int64_t i0, int64_t nr, int64_t nc, const float* ds, float* dq, int64_t ldq,
+                 float* dk, int64_t ldk) {
+    bf16::row_pairs(ds, kTileK, nr, nc, 1.0f, ds_rows, kTileK / 2);
+    bf16::product(nr, D, bf16::pairs_of(nc), ds_rows, kTileK / 2, 1, k_pairs, D, dq, ldq, true);
+    bf16::column_pairs(ds, kTileK, nr, nc, t_pairs, kTileK);
+    bf16::product(nc, D, bf16::pairs_of(nr), t_pairs, 1, kTileK, q_pairs + i0 / 2 * D, D, dk, ldk, true);
+  }
+};
+#endif
+
+// o, go: [B,H,N,D] (any dense-row layout), lse [B,H,N].
+template <class Tiles, class T>
 void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<const T> go, const T* lse,
                            const FlashGradViews<T>& out) {
   const AttnDims& d = a.plan->d;
@@ -367,11 +572,11 @@ void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<
   Tensor<T> pv = direct ? Tensor<T>() : empty<T>(Shape{tasks, M, D});
   T* dsb = out.dsb;
   std::vector<T> delta(static_cast<std::size_t>(BH * N));  // rowsum(dO ∘ O), written by the task owning the row
+  const typename Tiles::Shared shared(a);
   parallel_for(tasks, task_grain(10 * std::min(per * kTileQ, N) * M * D), [&](int64_t lo, int64_t hi) {
     T* p = thread_scratch<T>(0, static_cast<std::size_t>(kTileQ * kTileK));
     T* dp = thread_scratch<T>(1, static_cast<std::size_t>(kTileQ * kTileK));
-    T* kt_tile = thread_scratch<T>(2, static_cast<std::size_t>(D * kTileK));  // [D][key]
-    T* vt_tile = thread_scratch<T>(3, static_cast<std::size_t>(D * kTileK));
+    Tiles tiles(a, shared, go);
     for (int64_t t = lo; t < hi; ++t) {
       int64_t bh = t / chunks, c = t % chunks, b = bh / d.H, h = bh % d.H, kvh = h / G;
       T* dk_t = direct ? out.dk.row(b, kvh, 0) : pk.data() + t * M * D;
@@ -392,26 +597,24 @@ void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<
           std::fill(out.dq.row(b, h, i), out.dq.row(b, h, i) + D, T(0));
         }
       }
+      tiles.begin_task(b, h, nqt, [&](int64_t qt) { return owns(c, qt); });
       for (int64_t kt = 0; kt < nkt; ++kt) {
         int64_t j0 = kt * kTileK, nc = std::min(kTileK, M - j0);
-        const T* k_tile = a.k.row(b, kvh, j0);
         bool packed = false;
         for (int64_t qt = 0; qt < nqt; ++qt) {
           if (!owns(c, qt)) continue;
           int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
           TileKind kind = a.plan->classify(b, i0, i0 + nr, j0, j0 + nc);
           if (kind == TileKind::skip) continue;
-          const T* go_tile = go.row(b, h, i0);
           if (!packed) {  // the first query tile that reads this key tile
-            pack_key_tile(k_tile, a.k.sn, nc, D, kt_tile);
-            pack_key_tile(a.v.row(b, kvh, j0), a.v.sn, nc, D, vt_tile);
+            tiles.keys(b, kvh, j0, nc);
             packed = true;
           }
-          tile_product(a, false, nr, kTileK, D, a.qs + (bh * N + i0) * D, D, kt_tile, kTileK, p, kTileK, false);
+          tiles.scores(b, h, i0, nr, p);
           finish_scores(a, kind, b, h, i0, nr, j0, nc, p, kTileK, 1, true);
           for (int64_t rr = 0; rr < nr; ++rr) exp2_shift(p + rr * kTileK, kTileK, lse[bh * N + i0 + rr]);
-          tile_product(a, false, nr, kTileK, D, go_tile, go.sn, vt_tile, kTileK, dp, kTileK, false);
-          tile_product(a, true, nc, D, nr, p, kTileK, go_tile, go.sn, dv_t + j0 * ldv, ldv, true);  // dV += Pᵀ·dO
+          tiles.grad_probs(b, h, i0, nr, dp);
+          tiles.add_dv(b, h, i0, nr, nc, p, dv_t + j0 * ldv, ldv);
           // dS = P ∘ (dP - delta), the gradient of the scaled, biased scores
           // (saved for dbias), then times the softmax scale, in one pass.
           for (int64_t rr = 0; rr < nr; ++rr) {
@@ -424,10 +627,7 @@ void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<
             }
             for (int64_t cc = 0; cc < kTileK; ++cc) pr[cc] = pr[cc] * (dpr[cc] - dl) * a.scale;
           }
-          tile_product(a, false, nr, D, nc, p, kTileK, k_tile, a.k.sn, out.dq.row(b, h, i0), out.dq.sn,
-                       true);  // dQ += scale·dS·K
-          tile_product(a, true, nc, D, nr, p, kTileK, a.q.row(b, h, i0), a.q.sn, dk_t + j0 * ldk, ldk,
-                       true);  // dK += scale·dSᵀ·Q
+          tiles.add_dq_dk(b, h, i0, nr, nc, p, out.dq.row(b, h, i0), out.dq.sn, dk_t + j0 * ldk, ldk);
         }
       }
     }
@@ -465,7 +665,17 @@ Tensor<T> flash_forward(const FlashArgs<T>& a, HeadView<T> out, AttentionStats* 
   Tensor<T> lse(Shape{d.B, d.H, d.N});
   std::vector<int64_t> computed(static_cast<std::size_t>(d.B * d.H * ceil_div(d.N, kTileQ)), 0),
       skipped(computed.size(), 0);
-  if (lse.numel() > 0 && d.D > 0) flash_forward_kernel(a, out, lse.data(), computed.data(), skipped.data());
+  if (lse.numel() > 0 && d.D > 0) {
+    bool done = false;
+#if defined(STRATA_GEMM_PACKED_BF16)
+    if constexpr (std::is_same_v<T, float>)
+      if (a.bf16) {
+        flash_forward_kernel<Bf16ForwardTiles>(a, out, lse.data(), computed.data(), skipped.data());
+        done = true;
+      }
+#endif
+    if (!done) flash_forward_kernel<ForwardTiles<T>>(a, out, lse.data(), computed.data(), skipped.data());
+  }
   if (stats) {
     stats->ran = AttentionImpl::flash;
     stats->tiles_computed = stats->tiles_skipped = 0;
@@ -480,14 +690,20 @@ Tensor<T> flash_forward(const FlashArgs<T>& a, HeadView<T> out, AttentionStats* 
 // The backward of both ops: writes the gradients into out, and returns the
 // bias gradient (of the bias's shape) when want_dbias.
 template <class T>
-Tensor<T> flash_backward(FlashArgs<T> a, const Tensor<T>& bias, HeadView<const T> o, HeadView<const T> go,
+Tensor<T> flash_backward(const FlashArgs<T>& a, const Tensor<T>& bias, HeadView<const T> o, HeadView<const T> go,
                          const Tensor<T>& lse, FlashGradViews<T> out, bool want_dbias) {
   const AttnDims& d = a.plan->d;
-  Tensor<T> qs = scaled_copy(a.q, d, a.score_mul);
-  a.qs = qs.data();
   Tensor<T> ds = want_dbias ? zeros<T>(Shape{d.B, d.H, d.N, d.M}) : Tensor<T>();
   out.dsb = want_dbias ? ds.data() : nullptr;
-  flash_backward_kernel(a, o, go, lse.data(), out);
+  bool done = false;
+#if defined(STRATA_GEMM_PACKED_BF16)
+  if constexpr (std::is_same_v<T, float>)
+    if (a.bf16) {
+      flash_backward_kernel<Bf16BackwardTiles>(a, o, go, lse.data(), out);
+      done = true;
+    }
+#endif
+  if (!done) flash_backward_kernel<BackwardTiles<T>>(a, o, go, lse.data(), out);
   return want_dbias ? sum_to(ds, bias.shape()) : Tensor<T>();
 }
 

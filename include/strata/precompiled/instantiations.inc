@@ -226,10 +226,8 @@ STRATA_INSTANTIATE Tensor<STRATA_T> scaled_copy<STRATA_T>(HeadView<const STRATA_
 STRATA_INSTANTIATE void tile_product<STRATA_T>(const FlashArgs<STRATA_T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const STRATA_T* x, int64_t lda, const STRATA_T* y, int64_t ldb, STRATA_T* cm, int64_t ldc, bool accumulate);
 STRATA_INSTANTIATE FlashArgs<STRATA_T> flash_args<STRATA_T>(const MaskPlan& plan, double scale, HeadView<const STRATA_T> q, HeadView<const STRATA_T> k, HeadView<const STRATA_T> v, const Tensor<STRATA_T>& bias, Precision precision);
 STRATA_INSTANTIATE void finish_scores<STRATA_T>(const FlashArgs<STRATA_T>& a, TileKind kind, int64_t b, int64_t h, int64_t i0, int64_t nr, int64_t j0, int64_t nc, STRATA_T* s, int64_t rs, int64_t cs, bool pad);
-STRATA_INSTANTIATE void flash_forward_kernel<STRATA_T>(const FlashArgs<STRATA_T>& a, HeadView<STRATA_T> out, STRATA_T* lse, int64_t* computed, int64_t* skipped);
-STRATA_INSTANTIATE void flash_backward_kernel<STRATA_T>(const FlashArgs<STRATA_T>& a, HeadView<const STRATA_T> o, HeadView<const STRATA_T> go, const STRATA_T* lse, const FlashGradViews<STRATA_T>& out);
 STRATA_INSTANTIATE Tensor<STRATA_T> flash_forward<STRATA_T>(const FlashArgs<STRATA_T>& a, HeadView<STRATA_T> out, AttentionStats* stats);
-STRATA_INSTANTIATE Tensor<STRATA_T> flash_backward<STRATA_T>(FlashArgs<STRATA_T> a, const Tensor<STRATA_T>& bias, HeadView<const STRATA_T> o, HeadView<const STRATA_T> go, const Tensor<STRATA_T>& lse, FlashGradViews<STRATA_T> out, bool want_dbias);
+STRATA_INSTANTIATE Tensor<STRATA_T> flash_backward<STRATA_T>(const FlashArgs<STRATA_T>& a, const Tensor<STRATA_T>& bias, HeadView<const STRATA_T> o, HeadView<const STRATA_T> go, const Tensor<STRATA_T>& lse, FlashGradViews<STRATA_T> out, bool want_dbias);
 STRATA_INSTANTIATE Tensor<STRATA_T> attention_flash<STRATA_T>(const Tensor<STRATA_T>& q, const Tensor<STRATA_T>& k, const Tensor<STRATA_T>& v, const AttentionOptions<STRATA_T>& opt, const MaskPlan& plan, double scale, AttentionStats* stats);
 STRATA_INSTANTIATE Tensor<STRATA_T> attention_flash_packed<STRATA_T>(const Tensor<STRATA_T>& qkv, const AttentionOptions<STRATA_T>& opt, const MaskPlan& plan, double scale, AttentionStats* stats);
 }
