@@ -16,7 +16,6 @@
 
 #include "geolam/cli/commands.hpp"
 #include "geolam/cli/mpi_launch.hpp"
-#include "geolam/cli/precision_option.hpp"
 #include "geolam/wam/wam_trainer.hpp"
 #include "train_flags.hpp"
 
@@ -81,7 +80,6 @@ const geolam::cli::RegisterCommand register_train{40, [](CLI::App& app) {
   sub->add_flag("--fixed-global-batch", args->fixed_global_batch,
                 "Under mpirun -np N: --batch is the global batch, each rank drawing batch / N clips (by default each "
                 "rank draws --batch clips, so the global batch is N x --batch)");
-  geolam::cli::add_precision_option(sub, o.precision);
   args->run.add_to(sub);
   sub->callback([args] { run_train(*args); });
 }};

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "geolam/cli/cli_checks.hpp"
+#include "geolam/cli/precision_option.hpp"
 #include "geolam/wam/wam_trainer.hpp"
 #include "wam_cli.hpp"
 
@@ -58,6 +59,7 @@ inline void add_train_flags(CLI::App* sub, WamTrainOptions& o) {
   sub->add_option("--keep-checkpoints", o.keep_checkpoints, "Checkpoints kept in a run folder (the newest)")
       ->check(at_least(1))
       ->capture_default_str();
+  add_precision_option(sub, o.precision);
 }
 
 // --threads, --no-progress, --log-every into the trainer's options.

@@ -340,7 +340,7 @@ std::string guard_error(const std::vector<geolam::CompareRecord>& rs) {
   return "";
 }
 
-TEST(WamCompare, GuardsRequireOneCacheOneStepCountTheSameScenesAndAnotherLamForRow3) {
+TEST(WamCompare, GuardsRequireOneCacheOneStepCountOnePrecisionTheSameScenesAndAnotherLamForRow3) {
   std::vector<geolam::CompareRecord> rs = good_records();
   EXPECT_EQ(guard_error(rs), "");
   rs[4].cache_hash = "whatever";  // the untrained rows are not checked
@@ -353,6 +353,11 @@ TEST(WamCompare, GuardsRequireOneCacheOneStepCountTheSameScenesAndAnotherLamForR
   auto other_steps = good_records();
   other_steps[3].steps = 399;
   EXPECT_NE(guard_error(other_steps).find("step count"), std::string::npos) << guard_error(other_steps);
+
+  auto other_precision = good_records();
+  other_precision[1].precision = "bf16";  // ours seed 1 resumed into a bf16 comparison's folder
+  EXPECT_NE(guard_error(other_precision).find("trained in bf16 but"), std::string::npos)
+      << guard_error(other_precision);
 
   auto other_trials = good_records();
   other_trials[5].ood.trials = 50;  // a reference row of another --trials: other scenes
@@ -430,6 +435,12 @@ TEST(WamCompare, ARecordRoundTripsThroughItsResultFile) {
   EXPECT_DOUBLE_EQ(back.ood.mean_closest_approach, 0.022);
   EXPECT_TRUE(back.id.failures_known);
   EXPECT_EQ(back.id.failures, r.id.failures);
+  geolam::CompareRecord bf16 = r;
+  bf16.precision = "bf16";
+  EXPECT_EQ(geolam::compare_record_from_json(geolam::to_json(bf16)).precision, "bf16");
+  nlohmann::json before_bf16 = geolam::to_json(r);
+  before_bf16.erase("precision");  // a unit written before --precision trained in fp32
+  EXPECT_EQ(geolam::compare_record_from_json(before_bf16).precision, "fp32");
 
   // A result.json from before the graded signals still loads, with them unknown,
   // and a row pooling it shows "—" for them rather than an undercount.

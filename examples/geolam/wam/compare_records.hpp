@@ -110,6 +110,7 @@ struct CompareRecord {
   bool trained = false;  // a WAM row (the guards apply to these)
   std::string cache_hash, lam, lam_hash, artifact;
   int64_t steps = 0;
+  std::string precision = "fp32";  // of the trained row's matrix products (strata::precision_name)
   DomainOutcome id, ood;
   double action_mse = std::numeric_limits<double>::quiet_NaN();  // held-out open loop, standardized
   double action_mse_shuffled_context = action_mse, mean_predictor_mse = action_mse;
@@ -201,6 +202,7 @@ inline nlohmann::json to_json(const CompareRecord& r) {
           {"lam_hash", r.lam_hash},
           {"artifact", r.artifact},
           {"steps", r.steps},
+          {"precision", r.precision},
           {"id", compare_detail::to_json(r.id)},
           {"ood", compare_detail::to_json(r.ood)},
           {"action_mse", number(r.action_mse)},
@@ -223,6 +225,7 @@ inline CompareRecord compare_record_from_json(const nlohmann::json& j) {
   r.lam_hash = j.at("lam_hash").get<std::string>();
   r.artifact = j.at("artifact").get<std::string>();
   r.steps = j.at("steps").get<int64_t>();
+  r.precision = j.value("precision", std::string("fp32"));  // units written before bf16 existed trained in fp32
   r.id = compare_detail::domain_from_json(j.at("id"));
   r.ood = compare_detail::domain_from_json(j.at("ood"));
   r.action_mse = number(j, "action_mse");
@@ -237,7 +240,7 @@ inline CompareRecord compare_record_from_json(const nlohmann::json& j) {
 
 // ---------------------------------------------------------------- guards
 
-// A fair comparison: rows share the cached-feature hash and step count, row
+// A fair comparison: rows share the cached-feature hash, step count and precision, row
 // 3's E_la hash differs from row 1's (else it repeats ours), and every row met
 // the same scenes (the same trial counts). Throws std::runtime_error naming the units.
 inline void check_compare_guards(const std::vector<CompareRecord>& records) {
@@ -265,6 +268,11 @@ inline void check_compare_guards(const std::vector<CompareRecord>& records) {
       throw std::runtime_error("compare: " + unit(r) + " trained " + std::to_string(r.steps) + " steps but " +
                                unit(*first) + " " + std::to_string(first->steps) +
                                "; every row gets the same step count (remove the stale unit folder and rerun)");
+    if (r.precision != first->precision)
+      throw std::runtime_error("compare: " + unit(r) + " was trained in " + r.precision + " but " + unit(*first) +
+                               " in " + first->precision +
+                               "; every row trains in one precision (rerun with that --precision, or remove the "
+                               "stale unit folder)");
   }
   for (const CompareRecord& p : records) {
     if (p.row != "ours-pixel-lam") continue;

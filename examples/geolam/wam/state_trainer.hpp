@@ -202,7 +202,8 @@ inline StateTrainResult train_state_policy(const StateTrainOptions& o) {
                                         .progress = t.progress,
                                         .log_every = t.log_every,
                                         .project_after = wam_train_detail::kProjectAfter,
-                                        .on_step = t.on_step},
+                                        .on_step = t.on_step,
+                                        .precision = t.precision},
                                        state, identity);
   strata::train::bind_loader(loop, sampler);
   loop.resume();

@@ -186,12 +186,13 @@ inline const float* bf16_rounded_tile(int slot, const float* src, int64_t rows, 
 }
 
 // C[r×c] (+)= op(A)·B on one tile, A [r×k] (stored k×r with trans_a), B
-// [k×c], all with row strides: the fp32 tile kernels, on operands rounded
+// [k×c], all with row strides (accumulating into C's rows times row_scale,
+// if given): the fp32 tile kernels, on operands rounded
 // to bf16 first when a.bf16 (in builds with AVX512-BF16, bf16 passes take
 // the pair kernels of bf16_tiles.hpp instead: Bf16ForwardTiles below).
 template <class T>
 void tile_product(const FlashArgs<T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const T* x, int64_t lda,
-                  const T* y, int64_t ldb, T* cm, int64_t ldc, bool accumulate) {
+                  const T* y, int64_t ldb, T* cm, int64_t ldc, bool accumulate, const T* row_scale = nullptr) {
   if constexpr (std::is_same_v<T, float>) {
     if (a.bf16) {
       x = trans_a ? bf16_rounded_tile(6, x, k, r, lda) : bf16_rounded_tile(6, x, r, k, lda);
@@ -200,8 +201,8 @@ void tile_product(const FlashArgs<T>& a, bool trans_a, int64_t r, int64_t c, int
       ldb = c;
     }
   }
-  if (trans_a) gemm_tile_tn(r, c, k, x, lda, y, ldb, cm, ldc, accumulate);
-  else gemm_tile(r, c, k, x, lda, y, ldb, cm, ldc, accumulate);
+  if (trans_a) gemm_tile_tn(r, c, k, x, lda, y, ldb, cm, ldc, accumulate, row_scale);
+  else gemm_tile(r, c, k, x, lda, y, ldb, cm, ldc, accumulate, row_scale);
 }
 
 // The kernel arguments shared by the forward and backward passes.
@@ -279,9 +280,9 @@ struct ForwardTiles {
   void scores(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, T* st) {
     tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
   }
-  // acc [query][D] += P·V, P = stᵀ
-  void add_pv(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, const T* st, T* acc) {
-    tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true);
+  // acc [query][D] = alpha ∘ acc + P·V, P = stᵀ (alpha: the online softmax's rescale of each row)
+  void add_pv(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, const T* st, const T* alpha, T* acc) {
+    tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true, alpha);
   }
 };
 
@@ -342,9 +343,10 @@ struct Bf16ForwardTiles {
   void scores(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, float* st) {
     bf16::product(nc, nr, Dp, k_rows + j0 * Dp, Dp, 1, qtp, kTileQ, st, kTileQ, false);
   }
-  void add_pv(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, const float* st, float* acc) {
+  void add_pv(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, const float* st, const float* alpha,
+              float* acc) {
     bf16::column_pairs(st, kTileQ, nc, nr, pp, kTileQ);
-    bf16::product(nr, D, bf16::pairs_of(nc), pp, 1, kTileQ, v_pairs + j0 / 2 * D, D, acc, D, true);
+    bf16::product(nr, D, bf16::pairs_of(nc), pp, 1, kTileQ, v_pairs + j0 / 2 * D, D, acc, D, true, alpha);
   }
 };
 #endif
@@ -393,15 +395,12 @@ void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_
         tiles.scores(b, kvh, j0, nc, nr, st);
         finish_scores(a, kind, b, h, i0, nr, j0, nc, st, 1, kTileQ, false);
         softmax_columns(st, kTileQ, nc, nr, m, l, alpha);
-        for (int64_t r = 0; r < nr; ++r)
-          if (alpha[r] != T(1)) scale_row(acc + r * D, D, alpha[r]);
-        tiles.add_pv(b, kvh, j0, nc, nr, st, acc);
+        tiles.add_pv(b, kvh, j0, nc, nr, st, alpha, acc);
       }
       T* o = out.row(b, h, i0);
       for (int64_t r = 0; r < nr; ++r) {
         // l > 0: make_mask_plan rejected rows that read no key.
-        T inv = T(1) / l[r];
-        for (int64_t dd = 0; dd < D; ++dd) o[r * out.sn + dd] = acc[r * D + dd] * inv;
+        scale_row(acc + r * D, D, T(1) / l[r], o + r * out.sn);
         lse[bh * N + i0 + r] = m[r] + std::log2(l[r]);
       }
       computed[t] = done;
@@ -589,11 +588,7 @@ void flash_backward_kernel(const FlashArgs<T>& a, HeadView<const T> o, HeadView<
       for (int64_t qt = 0; qt < nqt; ++qt) {
         if (!owns(c, qt)) continue;
         for (int64_t i = qt * kTileQ; i < std::min(N, (qt + 1) * kTileQ); ++i) {
-          const T* gr = go.row(b, h, i);
-          const T* orow = o.row(b, h, i);
-          T sacc = 0;
-          for (int64_t dd = 0; dd < D; ++dd) sacc += gr[dd] * orow[dd];
-          delta[static_cast<std::size_t>(bh * N + i)] = sacc;
+          delta[static_cast<std::size_t>(bh * N + i)] = dot_row(go.row(b, h, i), o.row(b, h, i), D);
           std::fill(out.dq.row(b, h, i), out.dq.row(b, h, i) + D, T(0));
         }
       }

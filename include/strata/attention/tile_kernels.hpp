@@ -2,12 +2,14 @@
 /// @file
 /// The inner kernels of the flash attention passes, on one tile:
 /// @verbatim
-///   gemm_tile: C[r×c] (+)= A[r×k]·B[k×c], all row-major, r, c, k <= a few hundred
-///   (gemm_tile_tn: the same with A stored transposed);
+///   gemm_tile: C[r×c] (+)= A[r×k]·B[k×c], all row-major, r, c, k <= a few hundred,
+///   accumulating into C or into C's rows rescaled (gemm_tile_tn: the same with
+///   A stored transposed);
 ///   exp_shift: x[j] = 2^(x[j] - m) over a row (2^-inf = 0), returning the row sum
 ///   (the passes work in base 2: log2(e) is folded into the scores);
 ///   softmax_columns: the forward's online-softmax update over a tile of
-///   scores stored keys × queries, one query per vector lane.
+///   scores stored keys × queries, one query per vector lane;
+///   scale_row, dot_row: a row times a scalar, the dot product of two rows.
 /// @endverbatim
 /// A portable version for any T, and register-blocked AVX2/FMA and AVX-512
 /// versions for float (chosen at compile time by core/isa.hpp). Each output
@@ -38,11 +40,13 @@ namespace strata::detail::attn {
 // With trans_a, A is stored k×r: element (i, p) is a[p·lda + i].
 template <class T>
 inline void gemm_tile_portable(bool trans_a, int64_t r, int64_t c, int64_t k, const T* a, int64_t lda, const T* b,
-                               int64_t ldb, T* cm, int64_t ldc, bool accumulate) {
+                               int64_t ldb, T* cm, int64_t ldc, bool accumulate, const T* rs) {
   for (int64_t i = 0; i < r; ++i) {
     T* ci = cm + i * ldc;
     if (!accumulate)
       for (int64_t j = 0; j < c; ++j) ci[j] = T(0);
+    else if (rs)
+      for (int64_t j = 0; j < c; ++j) ci[j] *= rs[i];
     for (int64_t p = 0; p < k; ++p) {
       T av = trans_a ? a[p * lda + i] : a[i * lda + p];
       const T* bp = b + p * ldb;
@@ -87,8 +91,8 @@ inline void transpose_rows_portable(const T* src, int64_t lds, int64_t rows, int
 }
 
 template <class T>
-inline void scale_row_portable(T* x, int64_t n, T a) {
-  for (int64_t j = 0; j < n; ++j) x[j] *= a;
+inline void scale_row_portable(const T* x, int64_t n, T a, T* dst) {
+  for (int64_t j = 0; j < n; ++j) dst[j] = x[j] * a;
 }
 
 template <class T>
@@ -103,12 +107,20 @@ inline T exp_shift_portable(T* x, int64_t n, T m) {
 
 #if defined(STRATA_ISA_AVX512)
 
+// What accumulating adds to the product's sum: the prior C, or with row
+// scales rs (the forward's online-softmax rescale of O, fused here) rs[i]·C in
+// one rounding.
+inline __m512 add_prior(__m512 sum, __m512 prior, const float* rs, int i) {
+  return rs ? _mm512_fmadd_ps(prior, _mm512_set1_ps(rs[i]), sum) : _mm512_add_ps(sum, prior);
+}
+
 // R rows × 64 columns (four zmm per row): 4R accumulators; R <= 6 keeps the
 // 24 accumulators, four B vectors and the broadcast in the 32 registers, and
 // each broadcast feeds four FMAs. Every C element sums over p in the same
 // order as in mk32 and mk16m, so the column split never changes a bit.
 template <int R, bool TA>
-inline void mk64(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc) {
+inline void mk64(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
+                 const float* rs) {
   __m512 c0[R], c1[R], c2[R], c3[R];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) c0[i] = c1[i] = c2[i] = c3[i] = _mm512_setzero_ps();
@@ -129,10 +141,10 @@ inline void mk64(int64_t k, const float* a, int64_t lda, const float* b, int64_t
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
     if (acc) {
-      c0[i] = _mm512_add_ps(c0[i], _mm512_loadu_ps(ci));
-      c1[i] = _mm512_add_ps(c1[i], _mm512_loadu_ps(ci + 16));
-      c2[i] = _mm512_add_ps(c2[i], _mm512_loadu_ps(ci + 32));
-      c3[i] = _mm512_add_ps(c3[i], _mm512_loadu_ps(ci + 48));
+      c0[i] = add_prior(c0[i], _mm512_loadu_ps(ci), rs, i);
+      c1[i] = add_prior(c1[i], _mm512_loadu_ps(ci + 16), rs, i);
+      c2[i] = add_prior(c2[i], _mm512_loadu_ps(ci + 32), rs, i);
+      c3[i] = add_prior(c3[i], _mm512_loadu_ps(ci + 48), rs, i);
     }
     _mm512_storeu_ps(ci, c0[i]);
     _mm512_storeu_ps(ci + 16, c1[i]);
@@ -143,7 +155,8 @@ inline void mk64(int64_t k, const float* a, int64_t lda, const float* b, int64_t
 
 // R rows × 32 columns (two zmm per row), for a remainder of 32 to 63 columns.
 template <int R, bool TA>
-inline void mk32(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc) {
+inline void mk32(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
+                 const float* rs) {
   __m512 c0[R], c1[R];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) c0[i] = c1[i] = _mm512_setzero_ps();
@@ -160,8 +173,8 @@ inline void mk32(int64_t k, const float* a, int64_t lda, const float* b, int64_t
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
     if (acc) {
-      c0[i] = _mm512_add_ps(c0[i], _mm512_loadu_ps(ci));
-      c1[i] = _mm512_add_ps(c1[i], _mm512_loadu_ps(ci + 16));
+      c0[i] = add_prior(c0[i], _mm512_loadu_ps(ci), rs, i);
+      c1[i] = add_prior(c1[i], _mm512_loadu_ps(ci + 16), rs, i);
     }
     _mm512_storeu_ps(ci, c0[i]);
     _mm512_storeu_ps(ci + 16, c1[i]);
@@ -171,7 +184,7 @@ inline void mk32(int64_t k, const float* a, int64_t lda, const float* b, int64_t
 // R rows × 16 columns, masked to `w` <= 16 columns.
 template <int R, bool TA>
 inline void mk16m(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                  int w) {
+                  const float* rs, int w) {
   __mmask16 mk = static_cast<__mmask16>((1u << w) - 1u);
   __m512 c0[R];
 #pragma GCC unroll 8
@@ -184,18 +197,18 @@ inline void mk16m(int64_t k, const float* a, int64_t lda, const float* b, int64_
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
-    if (acc) c0[i] = _mm512_add_ps(c0[i], _mm512_maskz_loadu_ps(mk, ci));
+    if (acc) c0[i] = add_prior(c0[i], _mm512_maskz_loadu_ps(mk, ci), rs, i);
     _mm512_mask_storeu_ps(ci, mk, c0[i]);
   }
 }
 
 template <int R, bool TA>
 inline void gemm_rows(int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* cm,
-                      int64_t ldc, bool acc) {
+                      int64_t ldc, bool acc, const float* rs) {
   int64_t j = 0;
-  for (; j + 64 <= c; j += 64) mk64<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc);
-  for (; j + 32 <= c; j += 32) mk32<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc);
-  for (; j < c; j += 16) mk16m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, static_cast<int>(std::min<int64_t>(16, c - j)));
+  for (; j + 64 <= c; j += 64) mk64<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs);
+  for (; j + 32 <= c; j += 32) mk32<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs);
+  for (; j < c; j += 16) mk16m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, static_cast<int>(std::min<int64_t>(16, c - j)));
 }
 
 
@@ -328,22 +341,27 @@ inline void transpose_rows_f32(const float* src, int64_t lds, int64_t rows, int6
   }
 }
 
-inline void scale_row_f32(float* x, int64_t n, float a) {
+inline void scale_row_f32(const float* x, int64_t n, float a, float* dst) {
   __m512 av = _mm512_set1_ps(a);
   int64_t j = 0;
-  for (; j + 16 <= n; j += 16) _mm512_storeu_ps(x + j, _mm512_mul_ps(av, _mm512_loadu_ps(x + j)));
+  for (; j + 16 <= n; j += 16) _mm512_storeu_ps(dst + j, _mm512_mul_ps(av, _mm512_loadu_ps(x + j)));
   if (j < n) {
     __mmask16 mk = static_cast<__mmask16>((1u << (n - j)) - 1u);
-    _mm512_mask_storeu_ps(x + j, mk, _mm512_mul_ps(av, _mm512_maskz_loadu_ps(mk, x + j)));
+    _mm512_mask_storeu_ps(dst + j, mk, _mm512_mul_ps(av, _mm512_maskz_loadu_ps(mk, x + j)));
   }
 }
 
 #elif defined(STRATA_ISA_AVX2)
 
+inline __m256 add_prior(__m256 sum, __m256 prior, const float* rs, int i) {
+  return rs ? _mm256_fmadd_ps(prior, _mm256_set1_ps(rs[i]), sum) : _mm256_add_ps(sum, prior);
+}
+
 // R rows × 16 columns (two ymm per row): 2R accumulators; R <= 6 keeps the
 // 12 accumulators, two B vectors and the broadcast in the 16 registers.
 template <int R, bool TA>
-inline void mk16(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc) {
+inline void mk16(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
+                 const float* rs) {
   __m256 c0[R], c1[R];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) c0[i] = c1[i] = _mm256_setzero_ps();
@@ -360,8 +378,8 @@ inline void mk16(int64_t k, const float* a, int64_t lda, const float* b, int64_t
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
     if (acc) {
-      c0[i] = _mm256_add_ps(c0[i], _mm256_loadu_ps(ci));
-      c1[i] = _mm256_add_ps(c1[i], _mm256_loadu_ps(ci + 8));
+      c0[i] = add_prior(c0[i], _mm256_loadu_ps(ci), rs, i);
+      c1[i] = add_prior(c1[i], _mm256_loadu_ps(ci + 8), rs, i);
     }
     _mm256_storeu_ps(ci, c0[i]);
     _mm256_storeu_ps(ci + 8, c1[i]);
@@ -375,7 +393,7 @@ inline __m256i lane_mask8(int w) {
 // R rows × 8 columns, masked to `w` <= 8 columns.
 template <int R, bool TA>
 inline void mk8m(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                 int w) {
+                 const float* rs, int w) {
   __m256i mk = lane_mask8(w);
   __m256 c0[R];
 #pragma GCC unroll 8
@@ -388,17 +406,17 @@ inline void mk8m(int64_t k, const float* a, int64_t lda, const float* b, int64_t
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
-    if (acc) c0[i] = _mm256_add_ps(c0[i], _mm256_maskload_ps(ci, mk));
+    if (acc) c0[i] = add_prior(c0[i], _mm256_maskload_ps(ci, mk), rs, i);
     _mm256_maskstore_ps(ci, mk, c0[i]);
   }
 }
 
 template <int R, bool TA>
 inline void gemm_rows(int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* cm,
-                      int64_t ldc, bool acc) {
+                      int64_t ldc, bool acc, const float* rs) {
   int64_t j = 0;
-  for (; j + 16 <= c; j += 16) mk16<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc);
-  for (; j < c; j += 8) mk8m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, static_cast<int>(std::min<int64_t>(8, c - j)));
+  for (; j + 16 <= c; j += 16) mk16<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs);
+  for (; j < c; j += 8) mk8m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, static_cast<int>(std::min<int64_t>(8, c - j)));
 }
 
 
@@ -475,11 +493,11 @@ inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, fl
   if (i < w) softmax_columns_portable(st + i, ld, nk, w - i, m + i, l + i, alpha + i);
 }
 
-inline void scale_row_f32(float* x, int64_t n, float a) {
+inline void scale_row_f32(const float* x, int64_t n, float a, float* dst) {
   __m256 av = _mm256_set1_ps(a);
   int64_t j = 0;
-  for (; j + 8 <= n; j += 8) _mm256_storeu_ps(x + j, _mm256_mul_ps(av, _mm256_loadu_ps(x + j)));
-  for (; j < n; ++j) x[j] *= a;
+  for (; j + 8 <= n; j += 8) _mm256_storeu_ps(dst + j, _mm256_mul_ps(av, _mm256_loadu_ps(x + j)));
+  for (; j < n; ++j) dst[j] = x[j] * a;
 }
 
 #endif
@@ -488,41 +506,45 @@ inline void scale_row_f32(float* x, int64_t n, float a) {
 // C[r,c] (+)= op(A)·B in blocks of 6 rows, each through the ISA's gemm_rows.
 template <bool TA>
 inline void gemm_tile_f32(int64_t r, int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb,
-                          float* cm, int64_t ldc, bool accumulate) {
+                          float* cm, int64_t ldc, bool accumulate, const float* rs) {
   // Row block i starts at A row i: a + i·lda, or with TA column i: a + i.
   auto at = [&](int64_t i) { return TA ? a + i : a + i * lda; };
+  auto scales = [&](int64_t i) { return rs ? rs + i : nullptr; };
   int64_t i = 0;
-  for (; i + 6 <= r; i += 6) gemm_rows<6, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate);
+  for (; i + 6 <= r; i += 6) gemm_rows<6, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i));
   switch (r - i) {
-    case 5: gemm_rows<5, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 4: gemm_rows<4, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 3: gemm_rows<3, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 2: gemm_rows<2, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
-    case 1: gemm_rows<1, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate); break;
+    case 5: gemm_rows<5, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
+    case 4: gemm_rows<4, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
+    case 3: gemm_rows<3, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
+    case 2: gemm_rows<2, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
+    case 1: gemm_rows<1, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
     default: break;
   }
 }
 #endif
 
-// C[r×c] (+)= A[r×k]·B[k×c]
+// C[r×c] (+)= A[r×k]·B[k×c]; accumulating with row scales rs (or null),
+// C[i] = rs[i]·C[i] + (A·B)[i].
 template <class T>
 inline void gemm_tile(int64_t r, int64_t c, int64_t k, const T* a, int64_t lda, const T* b, int64_t ldb, T* cm,
-                      int64_t ldc, bool accumulate) {
+                      int64_t ldc, bool accumulate, const T* rs = nullptr) {
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
-  if constexpr (std::is_same_v<T, float>) return gemm_tile_f32<false>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate);
+  if constexpr (std::is_same_v<T, float>)
+    return gemm_tile_f32<false>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
 #endif
-  gemm_tile_portable(false, r, c, k, a, lda, b, ldb, cm, ldc, accumulate);
+  gemm_tile_portable(false, r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
 }
 
 // C[r×c] (+)= Aᵀ·B with A stored k×r (row stride lda): the dK, dV products
-// without transposing the tile first.
+// without transposing the tile first; rs as for gemm_tile.
 template <class T>
 inline void gemm_tile_tn(int64_t r, int64_t c, int64_t k, const T* a, int64_t lda, const T* b, int64_t ldb, T* cm,
-                         int64_t ldc, bool accumulate) {
+                         int64_t ldc, bool accumulate, const T* rs = nullptr) {
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
-  if constexpr (std::is_same_v<T, float>) return gemm_tile_f32<true>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate);
+  if constexpr (std::is_same_v<T, float>)
+    return gemm_tile_f32<true>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
 #endif
-  gemm_tile_portable(true, r, c, k, a, lda, b, ldb, cm, ldc, accumulate);
+  gemm_tile_portable(true, r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
 }
 
 template <class T>
@@ -542,11 +564,30 @@ inline void transpose_rows(const T* src, int64_t lds, int64_t rows, int64_t cols
 }
 
 template <class T>
-inline void scale_row(T* x, int64_t n, T a) {
+inline void scale_row(const T* x, int64_t n, T a, T* dst) {
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
-  if constexpr (std::is_same_v<T, float>) return scale_row_f32(x, n, a);
+  if constexpr (std::is_same_v<T, float>) return scale_row_f32(x, n, a, dst);
 #endif
-  scale_row_portable(x, n, a);
+  scale_row_portable(x, n, a, dst);
+}
+
+// Σ_j a[j]·b[j] (the backward's rowsum(dO ∘ O)): in order for any T, on
+// AVX-512 for float one vector of partial sums, then its lanes.
+template <class T>
+inline T dot_row(const T* a, const T* b, int64_t n) {
+#if defined(STRATA_ISA_AVX512)
+  if constexpr (std::is_same_v<T, float>) {
+    __m512 s = _mm512_setzero_ps();
+    for (int64_t j = 0; j < n; j += 16) {
+      const __mmask16 mk = static_cast<__mmask16>(n - j >= 16 ? 0xFFFFu : (1u << (n - j)) - 1u);
+      s = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(mk, a + j), _mm512_maskz_loadu_ps(mk, b + j), s);
+    }
+    return _mm512_reduce_add_ps(s);
+  }
+#endif
+  T sum = 0;
+  for (int64_t j = 0; j < n; ++j) sum += a[j] * b[j];
+  return sum;
 }
 
 template <class T>
