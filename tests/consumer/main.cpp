@@ -6,6 +6,7 @@
 // the build, and fails configure if a public header is missing from the lists
 // below.
 #include <strata/attention.hpp>
+#include <strata/attention/bf16_tiles.hpp>
 #include <strata/attention/flash.hpp>
 #include <strata/attention/kv_cache.hpp>
 #include <strata/attention/options.hpp>

@@ -211,7 +211,7 @@ class CompareRunner {
     o_.log(std::to_string(units_.size()) + " units (" + std::to_string(rows_.size()) + " rows), " +
            std::to_string(id_.size()) + " ID + " + std::to_string(ood_.size()) + " OOD trials each, preset " +
            o_.train.preset + ", " + std::to_string(o_.train.resolved_steps()) + " steps per trained row in " +
-           strata::precision_name(o_.train.precision));
+           std::string(strata::precision_name(o_.train.precision)));
     CompareResult result;
     if (o_.ranks.size() > 1) {  // this rank's share; the tables come after, from the units' files
       const strata::train::RunRank me = o_.ranks.rank();
@@ -353,7 +353,7 @@ class CompareRunner {
     r.trained = true;
     r.artifact = tr.artifact;
     r.steps = tr.steps;
-    r.precision = strata::precision_name(o_.train.precision);
+    r.precision = std::string(strata::precision_name(o_.train.precision));
     r.cache_hash = art.cache_hash;
     r.lam = art.lam;
     r.lam_hash = art.lam_hash;
@@ -417,7 +417,7 @@ class CompareRunner {
     r.trained = true;
     r.artifact = tr.artifact;
     r.steps = tr.steps;
-    r.precision = strata::precision_name(o_.train.precision);
+    r.precision = std::string(strata::precision_name(o_.train.precision));
     r.cache_hash = art.cache_hash;
     const StateClipSource source(*cache_, *states_, art.spec, st.train.holdout_fraction, st.train.split_seed);
     const StateEval e = evaluate_state_model(*art.model, source, source.held_out(), o_.eval_clips,
@@ -510,7 +510,7 @@ class CompareRunner {
                               {"ev", o_.ev},
                               {"preset", o_.train.preset},
                               {"steps", o_.train.resolved_steps()},
-                              {"precision", strata::precision_name(o_.train.precision)},
+                              {"precision", std::string(strata::precision_name(o_.train.precision))},
                               {"seeds", o_.resolved_seeds()},
                               {"first_seed", o_.first_seed},
                               {"trials_per_domain", o_.resolved_trials()},
