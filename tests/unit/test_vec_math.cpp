@@ -1,6 +1,6 @@
 // The vector math under the fused kernels (ops/vec_math.hpp): erf and exp on
 // every lane type this build has, against double precision, and the fused
-// GELU built on them.
+// GELUs (erf form and tanh approximation) built on them.
 #include <gtest/gtest.h>
 
 #include <bit>
@@ -107,6 +107,47 @@ TEST(VecMath, FusedGeluMatchesTheErfFormula) {
   std::vector<float> a = strata::gelu(xt).to_vector(), b = strata::gelu(xt.contiguous()).to_vector();
   EXPECT_EQ(a, b);
   EXPECT_TRUE(std::isnan(strata::gelu(strata::from_vector<float>({NAN}, Shape{1})).item()));
+}
+
+// The fused float tanh GELU, x·σ(2u) = ½x(1 + tanh u), u = √(2/π)(x +
+// 0.044715x³), against the formula in double, forward and backward. exp(−2u)
+// in float carries the rounding of its argument, |2u|·ε relative: the bound is
+// a few ulps times (1 + |2u|) of each term. Far out the result is x (or 0) and
+// the gradient dy (or 0), NaN stays NaN.
+TEST(VecMath, FusedTanhGeluMatchesTheTanhFormula) {
+  strata::Generator gen(9);
+  auto xs = strata::cat<float>({strata::randn<float>({1000}, gen) * 3.0f, strata::linspace<float>(-12, 12, 37)}, 0);
+  auto x = xs.requires_grad_();
+  auto dy = strata::randn<float>(x.shape(), gen);
+  auto y = strata::gelu(x, strata::GeluApprox::tanh);
+  y.backward(dy);
+  std::vector<float> xv = x.to_vector(), yv = y.to_vector(), gv = x.grad().to_vector(), dv = dy.to_vector();
+  const double k = std::sqrt(2 / M_PI), c = 0.044715;
+  for (std::size_t i = 0; i < xv.size(); ++i) {
+    // ½(1 + tanh u) = σ(2u) and ½(1 − tanh² u) = 2σ(2u)(1 − σ(2u)), in the
+    // forms that do not cancel in double either (1 + tanh u does, for u < −5).
+    const double v = xv[i], u = k * (v + c * v * v * v), e = std::exp(-2 * u), sg = 1 / (1 + e);
+    const double cond = 1 + 2 * std::fabs(u);
+    const double want = v * sg, cdf_term = sg, pdf_term = v * 2 * sg * sg * e * k * (1 + 3 * c * v * v);
+    EXPECT_NEAR(yv[i], want, 1e-6 * cond * std::fabs(want) + 1e-37) << "gelu_tanh(" << v << ")";
+    // (1e-35 absolute: the gradient is set to 0 below x ≈ -9.5, where it is under 1e-34.)
+    EXPECT_NEAR(gv[i], dv[i] * (cdf_term + pdf_term),
+                1e-6 * cond * std::fabs(dv[i]) * (std::fabs(cdf_term) + std::fabs(pdf_term)) + 1e-35)
+        << "gelu_tanh'(" << v << ")";
+  }
+  auto ends = strata::from_vector<float>({-30.0f, -12.0f, 12.0f, 30.0f, NAN}, Shape{5}).requires_grad_();
+  auto ye = strata::gelu(ends, strata::GeluApprox::tanh);
+  ye.backward(strata::ones<float>(ye.shape()));
+  const std::vector<float> yev = ye.to_vector(), gev = ends.grad().to_vector();
+  EXPECT_EQ(yev[0], 0.0f);
+  EXPECT_EQ(yev[2], 12.0f);
+  EXPECT_EQ(yev[3], 30.0f);
+  EXPECT_EQ(gev[0], 0.0f);
+  EXPECT_EQ(gev[1], 0.0f);
+  EXPECT_EQ(gev[2], 1.0f);
+  EXPECT_EQ(gev[3], 1.0f);
+  EXPECT_TRUE(std::isnan(yev[4]));
+  EXPECT_TRUE(std::isnan(gev[4]));
 }
 
 }  // namespace

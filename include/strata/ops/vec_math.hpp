@@ -40,7 +40,7 @@
 
 namespace strata::detail::vec {
 
-// ---- lane types: load/store/broadcast, + - *, fmadd, min/max, abs,
+// ---- lane types: load/store/broadcast, + - * /, fmadd, min/max, abs,
 // comparisons to a Mask, select, copysign, round to nearest, scale2.
 
 struct VecF1 {
@@ -54,6 +54,7 @@ struct VecF1 {
 inline VecF1 operator+(VecF1 a, VecF1 b) { return {a.v + b.v}; }
 inline VecF1 operator-(VecF1 a, VecF1 b) { return {a.v - b.v}; }
 inline VecF1 operator*(VecF1 a, VecF1 b) { return {a.v * b.v}; }
+inline VecF1 operator/(VecF1 a, VecF1 b) { return {a.v / b.v}; }
 inline VecF1 fmadd(VecF1 a, VecF1 b, VecF1 c) { return {a.v * b.v + c.v}; }  // a fused fma is a libm call here
 inline VecF1 min(VecF1 a, VecF1 b) { return {a.v < b.v ? a.v : b.v}; }
 inline VecF1 max(VecF1 a, VecF1 b) { return {a.v > b.v ? a.v : b.v}; }
@@ -85,6 +86,7 @@ struct VecF8 {
 inline VecF8 operator+(VecF8 a, VecF8 b) { return {_mm256_add_ps(a.v, b.v)}; }
 inline VecF8 operator-(VecF8 a, VecF8 b) { return {_mm256_sub_ps(a.v, b.v)}; }
 inline VecF8 operator*(VecF8 a, VecF8 b) { return {_mm256_mul_ps(a.v, b.v)}; }
+inline VecF8 operator/(VecF8 a, VecF8 b) { return {_mm256_div_ps(a.v, b.v)}; }
 inline VecF8 fmadd(VecF8 a, VecF8 b, VecF8 c) { return {_mm256_fmadd_ps(a.v, b.v, c.v)}; }
 inline VecF8 min(VecF8 a, VecF8 b) { return {_mm256_min_ps(a.v, b.v)}; }
 inline VecF8 max(VecF8 a, VecF8 b) { return {_mm256_max_ps(a.v, b.v)}; }
@@ -122,6 +124,7 @@ struct VecF16 {
 inline VecF16 operator+(VecF16 a, VecF16 b) { return {_mm512_add_ps(a.v, b.v)}; }
 inline VecF16 operator-(VecF16 a, VecF16 b) { return {_mm512_sub_ps(a.v, b.v)}; }
 inline VecF16 operator*(VecF16 a, VecF16 b) { return {_mm512_mul_ps(a.v, b.v)}; }
+inline VecF16 operator/(VecF16 a, VecF16 b) { return {_mm512_div_ps(a.v, b.v)}; }
 inline VecF16 fmadd(VecF16 a, VecF16 b, VecF16 c) { return {_mm512_fmadd_ps(a.v, b.v, c.v)}; }
 inline VecF16 min(VecF16 a, VecF16 b) { return {_mm512_maskz_min_ps(kAll16, a.v, b.v)}; }
 inline VecF16 max(VecF16 a, VecF16 b) { return {_mm512_maskz_max_ps(kAll16, a.v, b.v)}; }

@@ -60,8 +60,10 @@ namespace strata {
 STRATA_INSTANTIATE Tensor<STRATA_T> relu<STRATA_T>(const Tensor<STRATA_T>& x);
 }
 namespace strata::detail {
-STRATA_INSTANTIATE Tensor<STRATA_T> gelu_kernel<STRATA_T>(const Tensor<STRATA_T>& x_in);
-STRATA_INSTANTIATE Tensor<STRATA_T> gelu_backward_kernel<STRATA_T>(const Tensor<STRATA_T>& x_in, const Tensor<STRATA_T>& dy_in);
+STRATA_INSTANTIATE STRATA_T gelu_scalar<STRATA_T>(STRATA_T v, GeluApprox approx);
+STRATA_INSTANTIATE STRATA_T gelu_grad_scalar<STRATA_T>(STRATA_T v, STRATA_T dy, GeluApprox approx);
+STRATA_INSTANTIATE Tensor<STRATA_T> gelu_kernel<STRATA_T>(const Tensor<STRATA_T>& x_in, GeluApprox approx);
+STRATA_INSTANTIATE Tensor<STRATA_T> gelu_backward_kernel<STRATA_T>(const Tensor<STRATA_T>& x_in, const Tensor<STRATA_T>& dy_in, GeluApprox approx);
 }
 namespace strata {
 STRATA_INSTANTIATE Tensor<STRATA_T> gelu<STRATA_T>(const Tensor<STRATA_T>& x, GeluApprox approx);
