@@ -41,6 +41,7 @@ HEADERS = [
     "ops/shape.hpp",
     "ops/softmax.hpp",
     "ops/sum.hpp",
+    "attention/flash_tiles.hpp",
     "attention/flash.hpp",
     "attention/reference.hpp",
     "attention/sdpa.hpp",

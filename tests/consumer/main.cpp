@@ -8,6 +8,7 @@
 #include <strata/attention.hpp>
 #include <strata/attention/bf16_tiles.hpp>
 #include <strata/attention/flash.hpp>
+#include <strata/attention/flash_tiles.hpp>
 #include <strata/attention/kv_cache.hpp>
 #include <strata/attention/options.hpp>
 #include <strata/attention/reference.hpp>

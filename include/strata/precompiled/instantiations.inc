@@ -20,6 +20,7 @@
 #include "../ops/shape.hpp"
 #include "../ops/softmax.hpp"
 #include "../ops/sum.hpp"
+#include "../attention/flash_tiles.hpp"
 #include "../attention/flash.hpp"
 #include "../attention/reference.hpp"
 #include "../attention/sdpa.hpp"
@@ -219,13 +220,17 @@ STRATA_INSTANTIATE Tensor<STRATA_T> sum<STRATA_T>(const Tensor<STRATA_T>& x, Axe
 STRATA_INSTANTIATE Tensor<STRATA_T> sum_to<STRATA_T>(const Tensor<STRATA_T>& x, const Shape& shape);
 }
 
-// attention/flash.hpp
+// attention/flash_tiles.hpp
 namespace strata::detail::attn {
 STRATA_INSTANTIATE STRATA_T* thread_scratch<STRATA_T>(int slot, std::size_t n);
-STRATA_INSTANTIATE Tensor<STRATA_T> dense_rows<STRATA_T>(const Tensor<STRATA_T>& x);
 STRATA_INSTANTIATE void pack_key_tile<STRATA_T>(const STRATA_T* x, int64_t ldx, int64_t nc, int64_t D, STRATA_T* dst);
 STRATA_INSTANTIATE Tensor<STRATA_T> scaled_copy<STRATA_T>(HeadView<const STRATA_T> x, const AttnDims& d, STRATA_T mul);
 STRATA_INSTANTIATE void tile_product<STRATA_T>(const FlashArgs<STRATA_T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const STRATA_T* x, int64_t lda, const STRATA_T* y, int64_t ldb, STRATA_T* cm, int64_t ldc, bool accumulate, const STRATA_T* row_scale);
+}
+
+// attention/flash.hpp
+namespace strata::detail::attn {
+STRATA_INSTANTIATE Tensor<STRATA_T> dense_rows<STRATA_T>(const Tensor<STRATA_T>& x);
 STRATA_INSTANTIATE FlashArgs<STRATA_T> flash_args<STRATA_T>(const MaskPlan& plan, double scale, HeadView<const STRATA_T> q, HeadView<const STRATA_T> k, HeadView<const STRATA_T> v, const Tensor<STRATA_T>& bias, Precision precision);
 STRATA_INSTANTIATE void finish_scores<STRATA_T>(const FlashArgs<STRATA_T>& a, TileKind kind, int64_t b, int64_t h, int64_t i0, int64_t nr, int64_t j0, int64_t nc, STRATA_T* s, int64_t rs, int64_t cs, bool pad);
 STRATA_INSTANTIATE Tensor<STRATA_T> flash_forward<STRATA_T>(const FlashArgs<STRATA_T>& a, HeadView<STRATA_T> out, AttentionStats* stats);
