@@ -8,9 +8,10 @@
 ///
 /// The GEMM's own task would pack both operands of every tile product again,
 /// as much work as the product itself at flash's 64 × 64 × D tiles; here K
-/// and V are packed once per call (forward) or per key tile of a task
-/// (backward), the queries once per task, and only the probabilities and dS,
-/// which change with every tile, are packed per tile.
+/// and V are packed once per head by each thread that reads it (forward) or
+/// per key tile of a task (backward), the queries once per task, and only the
+/// probabilities and dS, which change with every tile, are packed per tile
+/// (the passes' tile policies in flash_tiles.hpp).
 ///
 /// A is read as pairs at a[i·ri + p·pi] (row i, pair-step p), so one kernel
 /// reads rows of adjacent pairs (ri = pairs per row, pi = 1) and columns of

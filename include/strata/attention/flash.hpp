@@ -27,8 +27,8 @@
 /// kernels of bf16_tiles.hpp, each operand packed once where the fp32 pass
 /// reads it in place (Bf16ForwardTiles, Bf16BackwardTiles), elsewhere through
 /// rounded copies and the fp32 kernels. The softmax, its statistics, the
-/// log-sum-exp, dS and every accumulator stay fp32. The two passes differ
-/// only in how they multiply a tile (ForwardTiles, BackwardTiles).
+/// log-sum-exp, dS and every accumulator stay fp32. The passes are written
+/// once over how they multiply a tile (the tile policies of flash_tiles.hpp).
 ///
 /// Operands are read where they lie (HeadView): a head's rows need only be
 /// contiguous, so the [B,H,N,D] transposes of [B,N,H,D] projections and the
