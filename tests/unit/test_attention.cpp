@@ -1,10 +1,13 @@
 // scaled_dot_product_attention: flash against the reference (output and every
 // gradient) over shapes, head sizes, masks and GQA; mask semantics; tile
-// skipping by count; all-masked rows; thread-count independence; KV cache.
+// skipping by count; all-masked rows; thread-count independence; KV cache;
+// the tile kernels' column maxima and log-sum-exp, which the forward uses.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <strata/strata.hpp>
 #include <string>
 #include <vector>
@@ -454,4 +457,75 @@ TEST(Attention, FlashBackwardCatchesAnInPlaceWriteToItsOutput) {
       EXPECT_NE(std::string(e.what()).find("modified in place"), std::string::npos) << e.what();
     }
   }
+}
+
+// The forward's softmax takes each query's maximum over a tile of scores from
+// the score product's registers (gemm_tile's cmax): those maxima must be
+// bitwise the product's column maxima, folded into the prior maximum, with
+// the columns past c untouched, for every row blocking (6 rows, 5 + 5 for a
+// remainder of 4, the rest) and every column kernel (64, 32, masked 16; the
+// portable loop for double). A kernel that skipped a row block or a column
+// vector would still give the right attention output (the softmax does not
+// depend on its shift), so only this direct check can see it.
+template <class T>
+void expect_column_maxima_of_the_product() {
+  Generator gen(7);
+  const T ninf = -std::numeric_limits<T>::infinity(), guard = T(12345);
+  for (int64_t r : {1, 2, 3, 4, 5, 6, 7, 10, 11, 16, 63, 64, 65})
+    for (int64_t c : {1, 7, 16, 17, 32, 33, 48, 64, 65, 100})
+      for (int64_t k : {1, 32}) {
+        SCOPED_TRACE("r " + std::to_string(r) + " c " + std::to_string(c) + " k " + std::to_string(k));
+        const std::vector<T> a = randn<T>(Shape{r, k}, gen).to_vector(), b = randn<T>(Shape{k, c}, gen).to_vector();
+        std::vector<T> plain(static_cast<std::size_t>(r * c)), with(plain.size()), cmax(static_cast<std::size_t>(c + 16));
+        for (int64_t j = 0; j < c + 16; ++j) cmax[j] = j >= c ? guard : j % 3 == 0 ? T(2) : ninf;  // 2: sometimes above
+        const std::vector<T> prior = cmax;
+        detail::attn::gemm_tile<T>(r, c, k, a.data(), k, b.data(), c, plain.data(), c, false);
+        detail::attn::gemm_tile<T>(r, c, k, a.data(), k, b.data(), c, with.data(), c, false, nullptr, cmax.data());
+        EXPECT_EQ(std::memcmp(plain.data(), with.data(), plain.size() * sizeof(T)), 0) << "the product changed";
+        int64_t wrong = 0;
+        for (int64_t j = 0; j < c; ++j) {
+          T want = prior[j];
+          for (int64_t i = 0; i < r; ++i) want = std::max(want, plain[i * c + j]);
+          wrong += cmax[j] != want;
+        }
+        for (int64_t j = c; j < c + 16; ++j) wrong += cmax[j] != guard;
+        EXPECT_EQ(wrong, 0);
+      }
+}
+
+TEST(TileKernels, ColumnMaximaAreThoseOfTheProduct) {
+  expect_column_maxima_of_the_product<float>();
+  expect_column_maxima_of_the_product<double>();
+}
+
+// lse_rows, the forward's base-2 log-sum-exp m + log2(l): log2 within 4·2^-24
+// of its value relative (the AVX-512 series measures 2.7·2^-24 against
+// log2 in double), exactly 0 at l = 1, over every binade of normal floats,
+// l in [1, 4097] (what a softmax row sum can be) and just above 1; then the
+// sum with m within one more rounding. n = 17,213 leaves a masked tail.
+TEST(TileKernels, LogSumExpRowsMatchLog2) {
+  std::vector<float> l;
+  for (int e = -126; e < 127; ++e)
+    for (int s = 0; s < 32; ++s) l.push_back(std::ldexp(1.0f + static_cast<float>(s) / 32.0f, e));
+  Generator gen(3);
+  for (float u : rand<float>(Shape{8000}, gen).to_vector()) l.push_back(1.0f + 4096.0f * u);
+  for (int i = 0; i < 1117; ++i) l.push_back(1.0f + static_cast<float>(i) * 1.2e-7f);
+  const int64_t n = static_cast<int64_t>(l.size());
+  std::vector<float> zero(l.size(), 0.0f), lse(l.size());
+  detail::attn::lse_rows(zero.data(), l.data(), n, lse.data());
+  int64_t bad = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    const double want = std::log2(static_cast<double>(l[i]));
+    bad += want == 0 ? lse[i] != 0.0f : std::abs(lse[i] - want) > 4 * std::ldexp(std::abs(want), -24);
+  }
+  EXPECT_EQ(bad, 0) << "of " << n;
+  const std::vector<float> m = randn<float>(Shape{n}, gen).to_vector();
+  std::vector<float> shifted(l.size());
+  detail::attn::lse_rows(m.data(), l.data(), n, shifted.data());
+  bad = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    const double lg = std::log2(static_cast<double>(l[i])), want = m[i] + lg;
+    bad += std::abs(shifted[i] - want) > std::ldexp(std::abs(want), -24) + 4 * std::ldexp(std::abs(lg), -24);
+  }
+  EXPECT_EQ(bad, 0) << "of " << n;
 }

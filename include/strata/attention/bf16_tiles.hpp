@@ -25,6 +25,7 @@
 #include <cstring>
 
 #include "../ops/gemm_bf16_kernels.hpp"
+#include "tile_kernels.hpp"
 
 #if defined(STRATA_GEMM_PACKED_BF16)
 
@@ -83,10 +84,10 @@ inline uint32_t load_pair(const Pair* p) {
 }
 
 // C[R × 16·NV] (+)= A·B over `steps` pair-steps, the last vector of each row
-// masked to `last`.
+// masked to `last`; with cmax, C's column maxima folded into it.
 template <int R, int NV>
 inline void tile_block(int64_t steps, const Pair* a, int64_t ri, int64_t pi, const Pair* b, int64_t ldb, float* c,
-                       int64_t ldc, bool acc, const float* rs, __mmask16 last) {
+                       int64_t ldc, bool acc, const float* rs, float* cmax, __mmask16 last) {
   __m512 s[R][NV];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i)
@@ -117,6 +118,16 @@ inline void tile_block(int64_t steps, const Pair* a, int64_t ri, int64_t pi, con
         x = rs ? _mm512_fmadd_ps(prior, _mm512_set1_ps(rs[i]), x) : _mm512_add_ps(x, prior);
       }
       _mm512_mask_storeu_ps(ci, m, x);
+      s[i][v] = x;
+    }
+  if (cmax)
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) {
+      const __mmask16 m = v == NV - 1 ? last : __mmask16(0xFFFF);
+      __m512 mx = _mm512_maskz_loadu_ps(m, cmax + 16 * v);
+#pragma GCC unroll 8
+      for (int i = 0; i < R; ++i) mx = _mm512_max_ps(mx, s[i][v]);
+      _mm512_mask_storeu_ps(cmax + 16 * v, m, mx);
     }
 }
 
@@ -124,39 +135,33 @@ inline void tile_block(int64_t steps, const Pair* a, int64_t ri, int64_t pi, con
 // B vectors and the broadcast: 29 of the 32 registers), then one narrower.
 template <int R>
 inline void tile_rows(int64_t c, int64_t steps, const Pair* a, int64_t ri, int64_t pi, const Pair* b, int64_t ldb,
-                      float* cm, int64_t ldc, bool acc, const float* rs) {
+                      float* cm, int64_t ldc, bool acc, const float* rs, float* cmax) {
+  auto mx = [cmax](int64_t j) { return cmax ? cmax + j : nullptr; };
   int64_t j = 0;
-  for (; j + 64 <= c; j += 64) tile_block<R, 4>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, __mmask16(0xFFFF));
+  for (; j + 64 <= c; j += 64)
+    tile_block<R, 4>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, mx(j), __mmask16(0xFFFF));
   const int64_t rest = c - j;
   if (rest == 0) return;
   const __mmask16 last = mask16(static_cast<int>(rest - 16 * ((rest - 1) / 16)));
   switch ((rest + 15) / 16) {
-    case 1: tile_block<R, 1>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, last); break;
-    case 2: tile_block<R, 2>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, last); break;
-    case 3: tile_block<R, 3>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, last); break;
-    default: tile_block<R, 4>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, last); break;
+    case 1: tile_block<R, 1>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, mx(j), last); break;
+    case 2: tile_block<R, 2>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, mx(j), last); break;
+    case 3: tile_block<R, 3>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, mx(j), last); break;
+    default: tile_block<R, 4>(steps, a, ri, pi, b + j, ldb, cm + j, ldc, acc, rs, mx(j), last); break;
   }
 }
 
 /// C[r×c] (+)= A·B: A's pair (i, p) at a[i·ri + p·pi], B's pair (p, j) at
 /// b[p·ldb + j], `steps` pair-steps, C fp32 with row stride ldc; accumulating
-/// with row scales rs (or null), C[i] = rs[i]·C[i] + (A·B)[i] in one rounding.
+/// with row scales rs (or null), C[i] = rs[i]·C[i] + (A·B)[i] in one rounding;
+/// with cmax, cmax[j] = max(cmax[j], max_i C[i][j]) (the forward's scores).
 inline void product(int64_t r, int64_t c, int64_t steps, const Pair* a, int64_t ri, int64_t pi, const Pair* b,
-                    int64_t ldb, float* cm, int64_t ldc, bool acc, const float* rs = nullptr) {
-  int64_t i = 0;
-  for (; i + 6 <= r; i += 6)
-    tile_rows<6>(c, steps, a + i * ri, ri, pi, b, ldb, cm + i * ldc, ldc, acc, rs ? rs + i : nullptr);
-  const Pair* ai = a + i * ri;
-  float* ci = cm + i * ldc;
-  rs = rs ? rs + i : nullptr;
-  switch (r - i) {
-    case 5: tile_rows<5>(c, steps, ai, ri, pi, b, ldb, ci, ldc, acc, rs); break;
-    case 4: tile_rows<4>(c, steps, ai, ri, pi, b, ldb, ci, ldc, acc, rs); break;
-    case 3: tile_rows<3>(c, steps, ai, ri, pi, b, ldb, ci, ldc, acc, rs); break;
-    case 2: tile_rows<2>(c, steps, ai, ri, pi, b, ldb, ci, ldc, acc, rs); break;
-    case 1: tile_rows<1>(c, steps, ai, ri, pi, b, ldb, ci, ldc, acc, rs); break;
-    default: break;
-  }
+                    int64_t ldb, float* cm, int64_t ldc, bool acc, const float* rs = nullptr,
+                    float* cmax = nullptr) {
+  for_row_blocks(r, [&](int64_t i, auto rows) {
+    tile_rows<decltype(rows)::value>(c, steps, a + i * ri, ri, pi, b, ldb, cm + i * ldc, ldc, acc, rs ? rs + i : nullptr,
+                                     cmax);
+  });
 }
 
 }  // namespace strata::detail::attn::bf16

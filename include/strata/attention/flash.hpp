@@ -177,14 +177,15 @@ void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_
     T* m = thread_scratch<T>(3, static_cast<std::size_t>(kTileQ));
     T* l = thread_scratch<T>(4, static_cast<std::size_t>(kTileQ));
     T* alpha = thread_scratch<T>(5, static_cast<std::size_t>(kTileQ));
+    T* tile_max = thread_scratch<T>(8, static_cast<std::size_t>(kTileQ));
     Tiles tiles(a, shared);
     for (int64_t t = lo; t < hi; ++t) {
       int64_t bh = t / nqt, b = bh / d.H, h = bh % d.H, kvh = h / G;
       int64_t qt = zigzag(t % nqt, nqt);
       int64_t i0 = qt * kTileQ, nr = std::min(kTileQ, N - i0);
       tiles.begin(b, h, i0, nr);
-      std::fill(acc, acc + nr * D, T(0));
-      std::fill(m, m + nr, -std::numeric_limits<T>::infinity());
+      const T ninf = -std::numeric_limits<T>::infinity();
+      std::fill(m, m + nr, ninf);
       std::fill(l, l + nr, T(0));
       int64_t done = 0, skip = 0;
       for (int64_t kt = 0; kt < nkt; ++kt) {
@@ -194,18 +195,22 @@ void flash_forward_kernel(const FlashArgs<T>& a, HeadView<T> out, T* lse, int64_
           ++skip;
           continue;
         }
-        ++done;
-        tiles.scores(b, kvh, j0, nc, nr, st);
+        // Where nothing changes the scores after their product (a full
+        // tile, no bias), the product also takes each query's maximum
+        // from its registers, and the softmax skips that pass over st.
+        const bool fused_max = kind == TileKind::full && !a.bias;
+        if (fused_max) std::fill(tile_max, tile_max + nr, ninf);
+        tiles.scores(b, kvh, j0, nc, nr, st, fused_max ? tile_max : nullptr);
         finish_scores(a, kind, b, h, i0, nr, j0, nc, st, 1, kTileQ, false);
-        softmax_columns(st, kTileQ, nc, nr, m, l, alpha);
-        tiles.add_pv(b, kvh, j0, nc, nr, st, alpha, acc);
+        softmax_columns(st, kTileQ, nc, nr, m, l, alpha, fused_max ? tile_max : nullptr);
+        tiles.add_pv(b, kvh, j0, nc, nr, st, alpha, acc, /*accumulate=*/done > 0);
+        ++done;
       }
+      // l > 0: make_mask_plan rejected rows that read no key, so some tile
+      // of the query tile was read, and acc was written.
       T* o = out.row(b, h, i0);
-      for (int64_t r = 0; r < nr; ++r) {
-        // l > 0: make_mask_plan rejected rows that read no key.
-        scale_row(acc + r * D, D, T(1) / l[r], o + r * out.sn);
-        lse[bh * N + i0 + r] = m[r] + std::log2(l[r]);
-      }
+      for (int64_t r = 0; r < nr; ++r) scale_row(acc + r * D, D, T(1) / l[r], o + r * out.sn);
+      lse_rows(m, l, nr, lse + bh * N + i0);
       computed[t] = done;
       skipped[t] = skip;
     }

@@ -108,12 +108,14 @@ inline const float* bf16_rounded_tile(int slot, const float* src, int64_t rows, 
 
 // C[r×c] (+)= op(A)·B on one tile, A [r×k] (stored k×r with trans_a), B
 // [k×c], all with row strides (accumulating into C's rows times row_scale,
-// if given): the fp32 tile kernels, on operands rounded
+// if given; folding C's column maxima into col_max, if given, without
+// trans_a): the fp32 tile kernels, on operands rounded
 // to bf16 first when a.bf16 (in builds with AVX512-BF16, bf16 passes take
 // the pair kernels of bf16_tiles.hpp instead: Bf16ForwardTiles below).
 template <class T>
 void tile_product(const FlashArgs<T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const T* x, int64_t lda,
-                  const T* y, int64_t ldb, T* cm, int64_t ldc, bool accumulate, const T* row_scale = nullptr) {
+                  const T* y, int64_t ldb, T* cm, int64_t ldc, bool accumulate, const T* row_scale = nullptr,
+                  T* col_max = nullptr) {
   if constexpr (std::is_same_v<T, float>) {
     if (a.bf16) {
       x = trans_a ? bf16_rounded_tile(6, x, k, r, lda) : bf16_rounded_tile(6, x, r, k, lda);
@@ -123,7 +125,7 @@ void tile_product(const FlashArgs<T>& a, bool trans_a, int64_t r, int64_t c, int
     }
   }
   if (trans_a) gemm_tile_tn(r, c, k, x, lda, y, ldb, cm, ldc, accumulate, row_scale);
-  else gemm_tile(r, c, k, x, lda, y, ldb, cm, ldc, accumulate, row_scale);
+  else gemm_tile(r, c, k, x, lda, y, ldb, cm, ldc, accumulate, row_scale, col_max);
 }
 
 // How the forward multiplies a tile, in fp32 (or through rounded copies, in
@@ -144,13 +146,16 @@ struct ForwardTiles {
   void begin(int64_t b, int64_t h, int64_t i0, int64_t nr) {
     transpose_rows(a.q.row(b, h, i0), a.q.sn, nr, D, qtr, kTileQ, a.score_mul);
   }
-  // st [key][query] = Sᵀ of keys j0 .. j0+nc
-  void scores(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, T* st) {
-    tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false);
+  // st [key][query] = Sᵀ of keys j0 .. j0+nc; with tile_max (-inf on
+  // entry), also each query's maximum over them
+  void scores(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, T* st, T* tile_max) {
+    tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false, static_cast<const T*>(nullptr), tile_max);
   }
-  // acc [query][D] = alpha ∘ acc + P·V, P = stᵀ (alpha: the online softmax's rescale of each row)
-  void add_pv(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, const T* st, const T* alpha, T* acc) {
-    tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, true, alpha);
+  // acc [query][D] = alpha ∘ acc + P·V, P = stᵀ (alpha: the online softmax's
+  // rescale of each row), or P·V alone for the task's first tile
+  void add_pv(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, const T* st, const T* alpha, T* acc,
+              bool accumulate) {
+    tile_product(a, true, nr, D, nc, st, kTileQ, a.v.row(b, kvh, j0), a.v.sn, acc, D, accumulate, alpha);
   }
 };
 
@@ -208,13 +213,13 @@ struct Bf16ForwardTiles {
     transpose_rows(a.q.row(b, h, i0), a.q.sn, nr, D, qtr, kTileQ, a.score_mul);
     bf16::column_pairs(qtr, kTileQ, D, nr, qtp, kTileQ);
   }
-  void scores(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, float* st) {
-    bf16::product(nc, nr, Dp, k_rows + j0 * Dp, Dp, 1, qtp, kTileQ, st, kTileQ, false);
+  void scores(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, float* st, float* tile_max) {
+    bf16::product(nc, nr, Dp, k_rows + j0 * Dp, Dp, 1, qtp, kTileQ, st, kTileQ, false, nullptr, tile_max);
   }
-  void add_pv(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, const float* st, const float* alpha,
-              float* acc) {
+  void add_pv(int64_t, int64_t, int64_t j0, int64_t nc, int64_t nr, const float* st, const float* alpha, float* acc,
+              bool accumulate) {
     bf16::column_pairs(st, kTileQ, nc, nr, pp, kTileQ);
-    bf16::product(nr, D, bf16::pairs_of(nc), pp, 1, kTileQ, v_pairs + j0 / 2 * D, D, acc, D, true, alpha);
+    bf16::product(nr, D, bf16::pairs_of(nc), pp, 1, kTileQ, v_pairs + j0 / 2 * D, D, acc, D, accumulate, alpha);
   }
 };
 #endif

@@ -3,12 +3,14 @@
 /// The inner kernels of the flash attention passes, on one tile:
 /// @verbatim
 ///   gemm_tile: C[r×c] (+)= A[r×k]·B[k×c], all row-major, r, c, k <= a few hundred,
-///   accumulating into C or into C's rows rescaled (gemm_tile_tn: the same with
-///   A stored transposed);
+///   accumulating into C or into C's rows rescaled, optionally folding each
+///   column's maximum into a running maximum (gemm_tile_tn: the same with A
+///   stored transposed);
 ///   exp_shift: x[j] = 2^(x[j] - m) over a row (2^-inf = 0), returning the row sum
 ///   (the passes work in base 2: log2(e) is folded into the scores);
 ///   softmax_columns: the forward's online-softmax update over a tile of
 ///   scores stored keys × queries, one query per vector lane;
+///   lse_rows: the log-sum-exp m + log2(l) of each row from its statistics;
 ///   scale_row, dot_row: a row times a scalar, the dot product of two rows.
 /// @endverbatim
 /// A portable version for any T, and register-blocked AVX2/FMA and AVX-512
@@ -40,7 +42,7 @@ namespace strata::detail::attn {
 // With trans_a, A is stored k×r: element (i, p) is a[p·lda + i].
 template <class T>
 inline void gemm_tile_portable(bool trans_a, int64_t r, int64_t c, int64_t k, const T* a, int64_t lda, const T* b,
-                               int64_t ldb, T* cm, int64_t ldc, bool accumulate, const T* rs) {
+                               int64_t ldb, T* cm, int64_t ldc, bool accumulate, const T* rs, T* cmax) {
   for (int64_t i = 0; i < r; ++i) {
     T* ci = cm + i * ldc;
     if (!accumulate)
@@ -52,6 +54,32 @@ inline void gemm_tile_portable(bool trans_a, int64_t r, int64_t c, int64_t k, co
       const T* bp = b + p * ldb;
       for (int64_t j = 0; j < c; ++j) ci[j] += av * bp[j];
     }
+    if (cmax)
+      for (int64_t j = 0; j < c; ++j) cmax[j] = ci[j] > cmax[j] ? ci[j] : cmax[j];
+  }
+}
+
+// Splits r rows into the register blocks of a tile kernel, calling
+// block(i, std::integral_constant<int, R>) for rows i .. i+R: blocks of 6,
+// with a remainder of 4 (a 64-row tile) taken as 5 + 5, since the 4-row
+// kernels ran at about half the rate of the others. The blocking never
+// changes a bit: each element sums over k in the same order in every kernel.
+template <class Block>
+inline void for_row_blocks(int64_t r, Block&& block) {
+  const int64_t sixes = r % 6 == 4 && r >= 10 ? r - 10 : r - r % 6;
+  int64_t i = 0;
+  for (; i < sixes; i += 6) block(i, std::integral_constant<int, 6>{});
+  if (r - i == 10) {
+    block(i, std::integral_constant<int, 5>{});
+    i += 5;
+  }
+  switch (r - i) {
+    case 5: block(i, std::integral_constant<int, 5>{}); break;
+    case 4: block(i, std::integral_constant<int, 4>{}); break;
+    case 3: block(i, std::integral_constant<int, 3>{}); break;
+    case 2: block(i, std::integral_constant<int, 2>{}); break;
+    case 1: block(i, std::integral_constant<int, 1>{}); break;
+    default: break;
   }
 }
 
@@ -61,13 +89,19 @@ inline void gemm_tile_portable(bool trans_a, int64_t r, int64_t c, int64_t k, co
 //   m_new = max(m_i, max_j st), shift = m_new (0 while it is -inf: a query
 //   with nothing readable yet gets 2^-inf = 0, never -inf - -inf),
 //   alpha_i = 2^(m_i - shift), st := 2^(st - shift), l_i = l_i·alpha_i + Σ_j st.
+// With tile_max (max_j st of each query, taken by the score product that
+// wrote st: gemm_tile's cmax), the pass over st for the maximum is skipped;
+// the maximum is exact either way, so the bits are the same.
 // The AVX-512/AVX2 versions do the same per vector of 16 / 8 queries.
 template <class T>
-inline void softmax_columns_portable(T* st, int64_t ld, int64_t nk, int64_t w, T* m, T* l, T* alpha) {
+inline void softmax_columns_portable(T* st, int64_t ld, int64_t nk, int64_t w, T* m, T* l, T* alpha,
+                                     const T* tile_max) {
   const T ninf = -std::numeric_limits<T>::infinity();
   for (int64_t i = 0; i < w; ++i) {
     T mx = m[i];
-    for (int64_t j = 0; j < nk; ++j) mx = st[j * ld + i] > mx ? st[j * ld + i] : mx;
+    if (tile_max) mx = tile_max[i] > mx ? tile_max[i] : mx;
+    else
+      for (int64_t j = 0; j < nk; ++j) mx = st[j * ld + i] > mx ? st[j * ld + i] : mx;
     T shift = mx == ninf ? T(0) : mx;
     T sum = 0;
     for (int64_t j = 0; j < nk; ++j) {
@@ -120,7 +154,7 @@ inline __m512 add_prior(__m512 sum, __m512 prior, const float* rs, int i) {
 // order as in mk32 and mk16m, so the column split never changes a bit.
 template <int R, bool TA>
 inline void mk64(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                 const float* rs) {
+                 const float* rs, float* cmax) {
   __m512 c0[R], c1[R], c2[R], c3[R];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) c0[i] = c1[i] = c2[i] = c3[i] = _mm512_setzero_ps();
@@ -151,12 +185,27 @@ inline void mk64(int64_t k, const float* a, int64_t lda, const float* b, int64_t
     _mm512_storeu_ps(ci + 32, c2[i]);
     _mm512_storeu_ps(ci + 48, c3[i]);
   }
+  if (cmax) {  // on the FP adders, beside a loop bound by the FMAs
+    __m512 m0 = _mm512_loadu_ps(cmax), m1 = _mm512_loadu_ps(cmax + 16);
+    __m512 m2 = _mm512_loadu_ps(cmax + 32), m3 = _mm512_loadu_ps(cmax + 48);
+#pragma GCC unroll 8
+    for (int i = 0; i < R; ++i) {
+      m0 = _mm512_max_ps(m0, c0[i]);
+      m1 = _mm512_max_ps(m1, c1[i]);
+      m2 = _mm512_max_ps(m2, c2[i]);
+      m3 = _mm512_max_ps(m3, c3[i]);
+    }
+    _mm512_storeu_ps(cmax, m0);
+    _mm512_storeu_ps(cmax + 16, m1);
+    _mm512_storeu_ps(cmax + 32, m2);
+    _mm512_storeu_ps(cmax + 48, m3);
+  }
 }
 
 // R rows × 32 columns (two zmm per row), for a remainder of 32 to 63 columns.
 template <int R, bool TA>
 inline void mk32(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                 const float* rs) {
+                 const float* rs, float* cmax) {
   __m512 c0[R], c1[R];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) c0[i] = c1[i] = _mm512_setzero_ps();
@@ -179,12 +228,22 @@ inline void mk32(int64_t k, const float* a, int64_t lda, const float* b, int64_t
     _mm512_storeu_ps(ci, c0[i]);
     _mm512_storeu_ps(ci + 16, c1[i]);
   }
+  if (cmax) {
+    __m512 m0 = _mm512_loadu_ps(cmax), m1 = _mm512_loadu_ps(cmax + 16);
+#pragma GCC unroll 8
+    for (int i = 0; i < R; ++i) {
+      m0 = _mm512_max_ps(m0, c0[i]);
+      m1 = _mm512_max_ps(m1, c1[i]);
+    }
+    _mm512_storeu_ps(cmax, m0);
+    _mm512_storeu_ps(cmax + 16, m1);
+  }
 }
 
 // R rows × 16 columns, masked to `w` <= 16 columns.
 template <int R, bool TA>
 inline void mk16m(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                  const float* rs, int w) {
+                  const float* rs, float* cmax, int w) {
   __mmask16 mk = static_cast<__mmask16>((1u << w) - 1u);
   __m512 c0[R];
 #pragma GCC unroll 8
@@ -200,15 +259,23 @@ inline void mk16m(int64_t k, const float* a, int64_t lda, const float* b, int64_
     if (acc) c0[i] = add_prior(c0[i], _mm512_maskz_loadu_ps(mk, ci), rs, i);
     _mm512_mask_storeu_ps(ci, mk, c0[i]);
   }
+  if (cmax) {
+    __m512 m0 = _mm512_maskz_loadu_ps(mk, cmax);
+#pragma GCC unroll 8
+    for (int i = 0; i < R; ++i) m0 = _mm512_max_ps(m0, c0[i]);
+    _mm512_mask_storeu_ps(cmax, mk, m0);
+  }
 }
 
 template <int R, bool TA>
 inline void gemm_rows(int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* cm,
-                      int64_t ldc, bool acc, const float* rs) {
+                      int64_t ldc, bool acc, const float* rs, float* cmax) {
+  auto mx = [cmax](int64_t j) { return cmax ? cmax + j : nullptr; };
   int64_t j = 0;
-  for (; j + 64 <= c; j += 64) mk64<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs);
-  for (; j + 32 <= c; j += 32) mk32<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs);
-  for (; j < c; j += 16) mk16m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, static_cast<int>(std::min<int64_t>(16, c - j)));
+  for (; j + 64 <= c; j += 64) mk64<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, mx(j));
+  for (; j + 32 <= c; j += 32) mk32<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, mx(j));
+  for (; j < c; j += 16)
+    mk16m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, mx(j), static_cast<int>(std::min<int64_t>(16, c - j)));
 }
 
 
@@ -253,7 +320,8 @@ inline float exp_shift_f32(float* x, int64_t n, float m) {
   return sum;
 }
 
-inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, float* m, float* l, float* alpha) {
+inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, float* m, float* l, float* alpha,
+                                const float* tile_max) {
   const __m512 ninf = _mm512_set1_ps(-std::numeric_limits<float>::infinity());
   for (int64_t i = 0; i < w; i += 16) {
     __mmask16 mk = static_cast<__mmask16>(w - i >= 16 ? 0xFFFFu : (1u << (w - i)) - 1u);
@@ -262,6 +330,10 @@ inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, fl
     // halve the dependency chain.
     __m512 mx0 = mold, mx1 = ninf;
     int64_t j = 0;
+    if (tile_max) {
+      mx1 = _mm512_mask_loadu_ps(ninf, mk, tile_max + i);
+      j = nk;
+    }
     for (; j + 2 <= nk; j += 2) {
       mx0 = _mm512_max_ps(mx0, _mm512_maskz_loadu_ps(mk, st + j * ld + i));
       mx1 = _mm512_max_ps(mx1, _mm512_maskz_loadu_ps(mk, st + (j + 1) * ld + i));
@@ -341,6 +413,35 @@ inline void transpose_rows_f32(const float* src, int64_t lds, int64_t rows, int6
   }
 }
 
+// log2 x on 16 lanes for finite x > 0: x = 2^e·m with m in [0.75, 1.5)
+// (vgetmantps; vgetexpps gives floor(log2 x), one more where the mantissa
+// was halved), then log2 m = 2/ln 2 · atanh t, t = (m - 1)/(m + 1) in
+// [-1/7, 1/5], by the odd series of atanh to t^11 (its remainder below 1e-9
+// of the result): a few ulp, against libm's scalar call per row.
+inline __m512 log2_512(__m512 x) {
+  const __m512 one = _mm512_set1_ps(1.0f);
+  __m512 m = _mm512_getmant_ps(x, _MM_MANT_NORM_p75_1p5, _MM_MANT_SIGN_src);
+  __m512 e = _mm512_getexp_ps(x);
+  e = _mm512_mask_add_ps(e, _mm512_cmp_ps_mask(m, one, _CMP_LT_OQ), e, one);
+  __m512 t = _mm512_div_ps(_mm512_sub_ps(m, one), _mm512_add_ps(m, one));
+  __m512 t2 = _mm512_mul_ps(t, t);
+  __m512 p = _mm512_set1_ps(1.0f / 11.0f);  // atanh(t)/t = Σ t^2k / (2k + 1)
+  p = _mm512_fmadd_ps(p, t2, _mm512_set1_ps(1.0f / 9.0f));
+  p = _mm512_fmadd_ps(p, t2, _mm512_set1_ps(1.0f / 7.0f));
+  p = _mm512_fmadd_ps(p, t2, _mm512_set1_ps(1.0f / 5.0f));
+  p = _mm512_fmadd_ps(p, t2, _mm512_set1_ps(1.0f / 3.0f));
+  p = _mm512_fmadd_ps(p, t2, one);
+  return _mm512_fmadd_ps(_mm512_mul_ps(t, p), _mm512_set1_ps(2.8853900817779268f), e);  // 2/ln 2
+}
+
+inline void lse_rows_f32(const float* m, const float* l, int64_t n, float* lse) {
+  for (int64_t r = 0; r < n; r += 16) {
+    __mmask16 mk = static_cast<__mmask16>(n - r >= 16 ? 0xFFFFu : (1u << (n - r)) - 1u);
+    __m512 lv = _mm512_mask_loadu_ps(_mm512_set1_ps(1.0f), mk, l + r);
+    _mm512_mask_storeu_ps(lse + r, mk, _mm512_add_ps(_mm512_maskz_loadu_ps(mk, m + r), log2_512(lv)));
+  }
+}
+
 inline void scale_row_f32(const float* x, int64_t n, float a, float* dst) {
   __m512 av = _mm512_set1_ps(a);
   int64_t j = 0;
@@ -361,7 +462,7 @@ inline __m256 add_prior(__m256 sum, __m256 prior, const float* rs, int i) {
 // 12 accumulators, two B vectors and the broadcast in the 16 registers.
 template <int R, bool TA>
 inline void mk16(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                 const float* rs) {
+                 const float* rs, float* cmax) {
   __m256 c0[R], c1[R];
 #pragma GCC unroll 8
   for (int i = 0; i < R; ++i) c0[i] = c1[i] = _mm256_setzero_ps();
@@ -384,6 +485,16 @@ inline void mk16(int64_t k, const float* a, int64_t lda, const float* b, int64_t
     _mm256_storeu_ps(ci, c0[i]);
     _mm256_storeu_ps(ci + 8, c1[i]);
   }
+  if (cmax) {
+    __m256 m0 = _mm256_loadu_ps(cmax), m1 = _mm256_loadu_ps(cmax + 8);
+#pragma GCC unroll 8
+    for (int i = 0; i < R; ++i) {
+      m0 = _mm256_max_ps(m0, c0[i]);
+      m1 = _mm256_max_ps(m1, c1[i]);
+    }
+    _mm256_storeu_ps(cmax, m0);
+    _mm256_storeu_ps(cmax + 8, m1);
+  }
 }
 
 inline __m256i lane_mask8(int w) {
@@ -393,7 +504,7 @@ inline __m256i lane_mask8(int w) {
 // R rows × 8 columns, masked to `w` <= 8 columns.
 template <int R, bool TA>
 inline void mk8m(int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c, int64_t ldc, bool acc,
-                 const float* rs, int w) {
+                 const float* rs, float* cmax, int w) {
   __m256i mk = lane_mask8(w);
   __m256 c0[R];
 #pragma GCC unroll 8
@@ -409,14 +520,22 @@ inline void mk8m(int64_t k, const float* a, int64_t lda, const float* b, int64_t
     if (acc) c0[i] = add_prior(c0[i], _mm256_maskload_ps(ci, mk), rs, i);
     _mm256_maskstore_ps(ci, mk, c0[i]);
   }
+  if (cmax) {
+    __m256 m0 = _mm256_maskload_ps(cmax, mk);
+#pragma GCC unroll 8
+    for (int i = 0; i < R; ++i) m0 = _mm256_max_ps(m0, c0[i]);
+    _mm256_maskstore_ps(cmax, mk, m0);
+  }
 }
 
 template <int R, bool TA>
 inline void gemm_rows(int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* cm,
-                      int64_t ldc, bool acc, const float* rs) {
+                      int64_t ldc, bool acc, const float* rs, float* cmax) {
+  auto mx = [cmax](int64_t j) { return cmax ? cmax + j : nullptr; };
   int64_t j = 0;
-  for (; j + 16 <= c; j += 16) mk16<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs);
-  for (; j < c; j += 8) mk8m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, static_cast<int>(std::min<int64_t>(8, c - j)));
+  for (; j + 16 <= c; j += 16) mk16<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, mx(j));
+  for (; j < c; j += 8)
+    mk8m<R, TA>(k, a, lda, b + j, ldb, cm + j, ldc, acc, rs, mx(j), static_cast<int>(std::min<int64_t>(8, c - j)));
 }
 
 
@@ -456,12 +575,17 @@ inline float exp_shift_f32(float* x, int64_t n, float m) {
 
 // As the AVX-512 version on 8 queries per vector; a tail of fewer than 8
 // queries takes the portable loop (the columns are independent).
-inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, float* m, float* l, float* alpha) {
+inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, float* m, float* l, float* alpha,
+                                const float* tile_max) {
   const __m256 ninf = _mm256_set1_ps(-std::numeric_limits<float>::infinity());
   int64_t i = 0;
   for (; i + 8 <= w; i += 8) {
     __m256 mold = _mm256_loadu_ps(m + i), mx0 = mold, mx1 = ninf;
     int64_t j = 0;
+    if (tile_max) {
+      mx1 = _mm256_loadu_ps(tile_max + i);
+      j = nk;
+    }
     for (; j + 2 <= nk; j += 2) {
       mx0 = _mm256_max_ps(mx0, _mm256_loadu_ps(st + j * ld + i));
       mx1 = _mm256_max_ps(mx1, _mm256_loadu_ps(st + (j + 1) * ld + i));
@@ -490,7 +614,7 @@ inline void softmax_columns_f32(float* st, int64_t ld, int64_t nk, int64_t w, fl
     _mm256_storeu_ps(m + i, mnew);
     _mm256_storeu_ps(alpha + i, a);
   }
-  if (i < w) softmax_columns_portable(st + i, ld, nk, w - i, m + i, l + i, alpha + i);
+  if (i < w) softmax_columns_portable(st + i, ld, nk, w - i, m + i, l + i, alpha + i, tile_max ? tile_max + i : nullptr);
 }
 
 inline void scale_row_f32(const float* x, int64_t n, float a, float* dst) {
@@ -503,36 +627,31 @@ inline void scale_row_f32(const float* x, int64_t n, float a, float* dst) {
 #endif
 
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
-// C[r,c] (+)= op(A)·B in blocks of 6 rows, each through the ISA's gemm_rows.
+// C[r,c] (+)= op(A)·B in row blocks (for_row_blocks), each through the ISA's
+// gemm_rows.
 template <bool TA>
 inline void gemm_tile_f32(int64_t r, int64_t c, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb,
-                          float* cm, int64_t ldc, bool accumulate, const float* rs) {
+                          float* cm, int64_t ldc, bool accumulate, const float* rs, float* cmax) {
   // Row block i starts at A row i: a + i·lda, or with TA column i: a + i.
   auto at = [&](int64_t i) { return TA ? a + i : a + i * lda; };
   auto scales = [&](int64_t i) { return rs ? rs + i : nullptr; };
-  int64_t i = 0;
-  for (; i + 6 <= r; i += 6) gemm_rows<6, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i));
-  switch (r - i) {
-    case 5: gemm_rows<5, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
-    case 4: gemm_rows<4, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
-    case 3: gemm_rows<3, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
-    case 2: gemm_rows<2, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
-    case 1: gemm_rows<1, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i)); break;
-    default: break;
-  }
+  for_row_blocks(r, [&](int64_t i, auto rows) {
+    gemm_rows<decltype(rows)::value, TA>(c, k, at(i), lda, b, ldb, cm + i * ldc, ldc, accumulate, scales(i), cmax);
+  });
 }
 #endif
 
 // C[r×c] (+)= A[r×k]·B[k×c]; accumulating with row scales rs (or null),
-// C[i] = rs[i]·C[i] + (A·B)[i].
+// C[i] = rs[i]·C[i] + (A·B)[i]. With cmax, also cmax[j] = max(cmax[j],
+// max_i C[i][j]), from the registers that hold C (the forward's scores).
 template <class T>
 inline void gemm_tile(int64_t r, int64_t c, int64_t k, const T* a, int64_t lda, const T* b, int64_t ldb, T* cm,
-                      int64_t ldc, bool accumulate, const T* rs = nullptr) {
+                      int64_t ldc, bool accumulate, const T* rs = nullptr, T* cmax = nullptr) {
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
   if constexpr (std::is_same_v<T, float>)
-    return gemm_tile_f32<false>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
+    return gemm_tile_f32<false>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs, cmax);
 #endif
-  gemm_tile_portable(false, r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
+  gemm_tile_portable(false, r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs, cmax);
 }
 
 // C[r×c] (+)= Aᵀ·B with A stored k×r (row stride lda): the dK, dV products
@@ -542,17 +661,28 @@ inline void gemm_tile_tn(int64_t r, int64_t c, int64_t k, const T* a, int64_t ld
                          int64_t ldc, bool accumulate, const T* rs = nullptr) {
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
   if constexpr (std::is_same_v<T, float>)
-    return gemm_tile_f32<true>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
+    return gemm_tile_f32<true>(r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs, nullptr);
 #endif
-  gemm_tile_portable(true, r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs);
+  gemm_tile_portable(true, r, c, k, a, lda, b, ldb, cm, ldc, accumulate, rs, static_cast<T*>(nullptr));
 }
 
 template <class T>
-inline void softmax_columns(T* st, int64_t ld, int64_t nk, int64_t w, T* m, T* l, T* alpha) {
+inline void softmax_columns(T* st, int64_t ld, int64_t nk, int64_t w, T* m, T* l, T* alpha,
+                            const T* tile_max = nullptr) {
 #if defined(STRATA_ISA_AVX2) || defined(STRATA_ISA_AVX512)
-  if constexpr (std::is_same_v<T, float>) return softmax_columns_f32(st, ld, nk, w, m, l, alpha);
+  if constexpr (std::is_same_v<T, float>) return softmax_columns_f32(st, ld, nk, w, m, l, alpha, tile_max);
 #endif
-  softmax_columns_portable(st, ld, nk, w, m, l, alpha);
+  softmax_columns_portable(st, ld, nk, w, m, l, alpha, tile_max);
+}
+
+// lse[r] = m[r] + log2(l[r]) for n rows (l > 0): the forward's base-2
+// log-sum-exp, which the backward subtracts from its scores.
+template <class T>
+inline void lse_rows(const T* m, const T* l, int64_t n, T* lse) {
+#if defined(STRATA_ISA_AVX512)
+  if constexpr (std::is_same_v<T, float>) return lse_rows_f32(m, l, n, lse);
+#endif
+  for (int64_t r = 0; r < n; ++r) lse[r] = m[r] + std::log2(l[r]);
 }
 
 template <class T>

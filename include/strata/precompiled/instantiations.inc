@@ -225,7 +225,7 @@ namespace strata::detail::attn {
 STRATA_INSTANTIATE STRATA_T* thread_scratch<STRATA_T>(int slot, std::size_t n);
 STRATA_INSTANTIATE void pack_key_tile<STRATA_T>(const STRATA_T* x, int64_t ldx, int64_t nc, int64_t D, STRATA_T* dst);
 STRATA_INSTANTIATE Tensor<STRATA_T> scaled_copy<STRATA_T>(HeadView<const STRATA_T> x, const AttnDims& d, STRATA_T mul);
-STRATA_INSTANTIATE void tile_product<STRATA_T>(const FlashArgs<STRATA_T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const STRATA_T* x, int64_t lda, const STRATA_T* y, int64_t ldb, STRATA_T* cm, int64_t ldc, bool accumulate, const STRATA_T* row_scale);
+STRATA_INSTANTIATE void tile_product<STRATA_T>(const FlashArgs<STRATA_T>& a, bool trans_a, int64_t r, int64_t c, int64_t k, const STRATA_T* x, int64_t lda, const STRATA_T* y, int64_t ldb, STRATA_T* cm, int64_t ldc, bool accumulate, const STRATA_T* row_scale, STRATA_T* col_max);
 }
 
 // attention/flash.hpp
