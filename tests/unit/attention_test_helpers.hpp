@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <strata/strata.hpp>
 #include <string>
 #include <vector>
@@ -40,5 +41,32 @@ inline void expect_close(const strata::Tensor<float>& a, const strata::Tensor<fl
 }
 
 using strata_test::bitwise_equal;
+
+// A prior for a tile product's column maxima, [c + 16]: -inf, or 2 (above
+// some of the products' maxima, below others) in every third column, and a
+// guard value past c, which the product must leave alone.
+template <class T>
+std::vector<T> column_maxima_prior(int64_t c) {
+  std::vector<T> prior(static_cast<std::size_t>(c + 16));
+  for (int64_t j = 0; j < c + 16; ++j)
+    prior[static_cast<std::size_t>(j)] = j >= c ? T(12345) : j % 3 == 0 ? T(2) : -std::numeric_limits<T>::infinity();
+  return prior;
+}
+
+// The entries of cmax [c + 16] a tile product with column maxima got wrong:
+// columns j < c must hold max(prior[j], max_i C[i][j]) over the r rows of
+// c_plain (the same product without maxima), the 16 past c their prior.
+template <class T>
+int64_t wrong_column_maxima(const std::vector<T>& c_plain, int64_t r, int64_t c, const std::vector<T>& prior,
+                            const std::vector<T>& cmax) {
+  int64_t wrong = 0;
+  for (int64_t j = 0; j < c + 16; ++j) {
+    T want = prior[static_cast<std::size_t>(j)];
+    if (j < c)
+      for (int64_t i = 0; i < r; ++i) want = std::max(want, c_plain[static_cast<std::size_t>(i * c + j)]);
+    wrong += cmax[static_cast<std::size_t>(j)] != want;
+  }
+  return wrong;
+}
 
 }  // namespace attention_test

@@ -470,26 +470,18 @@ TEST(Attention, FlashBackwardCatchesAnInPlaceWriteToItsOutput) {
 template <class T>
 void expect_column_maxima_of_the_product() {
   Generator gen(7);
-  const T ninf = -std::numeric_limits<T>::infinity(), guard = T(12345);
   for (int64_t r : {1, 2, 3, 4, 5, 6, 7, 10, 11, 16, 63, 64, 65})
     for (int64_t c : {1, 7, 16, 17, 32, 33, 48, 64, 65, 100})
       for (int64_t k : {1, 32}) {
         SCOPED_TRACE("r " + std::to_string(r) + " c " + std::to_string(c) + " k " + std::to_string(k));
         const std::vector<T> a = randn<T>(Shape{r, k}, gen).to_vector(), b = randn<T>(Shape{k, c}, gen).to_vector();
-        std::vector<T> plain(static_cast<std::size_t>(r * c)), with(plain.size()), cmax(static_cast<std::size_t>(c + 16));
-        for (int64_t j = 0; j < c + 16; ++j) cmax[j] = j >= c ? guard : j % 3 == 0 ? T(2) : ninf;  // 2: sometimes above
-        const std::vector<T> prior = cmax;
+        std::vector<T> plain(static_cast<std::size_t>(r * c)), with(plain.size());
+        const std::vector<T> prior = attention_test::column_maxima_prior<T>(c);
+        std::vector<T> cmax = prior;
         detail::attn::gemm_tile<T>(r, c, k, a.data(), k, b.data(), c, plain.data(), c, false);
         detail::attn::gemm_tile<T>(r, c, k, a.data(), k, b.data(), c, with.data(), c, false, nullptr, cmax.data());
         EXPECT_EQ(std::memcmp(plain.data(), with.data(), plain.size() * sizeof(T)), 0) << "the product changed";
-        int64_t wrong = 0;
-        for (int64_t j = 0; j < c; ++j) {
-          T want = prior[j];
-          for (int64_t i = 0; i < r; ++i) want = std::max(want, plain[i * c + j]);
-          wrong += cmax[j] != want;
-        }
-        for (int64_t j = c; j < c + 16; ++j) wrong += cmax[j] != guard;
-        EXPECT_EQ(wrong, 0);
+        EXPECT_EQ(attention_test::wrong_column_maxima(plain, r, c, prior, cmax), 0);
       }
 }
 

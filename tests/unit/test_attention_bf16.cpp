@@ -189,7 +189,6 @@ TEST(AttentionBf16, OneAndTwoThreadsAreBitwiseIdentical) {
 TEST(AttentionBf16, PairKernelColumnMaximaAreThoseOfTheProduct) {
   namespace bf = strata::detail::attn::bf16;
   strata::Generator gen(5);
-  const float ninf = -std::numeric_limits<float>::infinity(), guard = 12345.0f;
   for (int64_t r : {1, 4, 5, 6, 7, 10, 16, 64, 65})
     for (int64_t c : {1, 16, 17, 33, 48, 64, 65, 100})
       for (int64_t n : {1, 31, 32}) {  // the inner dimension, in floats
@@ -200,20 +199,13 @@ TEST(AttentionBf16, PairKernelColumnMaximaAreThoseOfTheProduct) {
         std::vector<bf::Pair> a(static_cast<std::size_t>(r * steps)), b(static_cast<std::size_t>(steps * c));
         bf::row_pairs(x.data(), n, r, n, 1.0f, a.data(), steps);
         bf::column_pairs(y.data(), c, n, c, b.data(), c);
-        std::vector<float> plain(static_cast<std::size_t>(r * c)), with(plain.size()), cmax(static_cast<std::size_t>(c + 16));
-        for (int64_t j = 0; j < c + 16; ++j) cmax[j] = j >= c ? guard : j % 3 == 0 ? 2.0f : ninf;
-        const std::vector<float> prior = cmax;
+        std::vector<float> plain(static_cast<std::size_t>(r * c)), with(plain.size());
+        const std::vector<float> prior = attention_test::column_maxima_prior<float>(c);
+        std::vector<float> cmax = prior;
         bf::product(r, c, steps, a.data(), steps, 1, b.data(), c, plain.data(), c, false);
         bf::product(r, c, steps, a.data(), steps, 1, b.data(), c, with.data(), c, false, nullptr, cmax.data());
         EXPECT_TRUE(plain == with) << "the product changed";
-        int64_t wrong = 0;
-        for (int64_t j = 0; j < c; ++j) {
-          float want = prior[j];
-          for (int64_t i = 0; i < r; ++i) want = std::max(want, plain[i * c + j]);
-          wrong += cmax[j] != want;
-        }
-        for (int64_t j = c; j < c + 16; ++j) wrong += cmax[j] != guard;
-        EXPECT_EQ(wrong, 0);
+        EXPECT_EQ(attention_test::wrong_column_maxima(plain, r, c, prior, cmax), 0);
       }
 }
 #endif

@@ -55,6 +55,7 @@
 #include "../ops/reduce.hpp"
 #include "flash_tiles.hpp"
 #include "options.hpp"
+#include "softmax_kernels.hpp"
 #include "tile_kernels.hpp"
 
 namespace strata::detail::attn {
