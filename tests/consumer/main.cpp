@@ -13,6 +13,7 @@
 #include <strata/attention/options.hpp>
 #include <strata/attention/reference.hpp>
 #include <strata/attention/sdpa.hpp>
+#include <strata/attention/softmax_kernels.hpp>
 #include <strata/attention/tile_kernels.hpp>
 #include <strata/autograd/engine.hpp>
 #include <strata/autograd/function.hpp>
