@@ -149,7 +149,8 @@ struct ForwardTiles {
   // st [key][query] = Sᵀ of keys j0 .. j0+nc; with tile_max (-inf on
   // entry), also each query's maximum over them
   void scores(int64_t b, int64_t kvh, int64_t j0, int64_t nc, int64_t nr, T* st, T* tile_max) {
-    tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false, static_cast<const T*>(nullptr), tile_max);
+    tile_product(a, false, nc, nr, D, a.k.row(b, kvh, j0), a.k.sn, qtr, kTileQ, st, kTileQ, false,
+                 static_cast<const T*>(nullptr), tile_max);
   }
   // acc [query][D] = alpha ∘ acc + P·V, P = stᵀ (alpha: the online softmax's
   // rescale of each row), or P·V alone for the task's first tile
